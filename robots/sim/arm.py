@@ -1,0 +1,163 @@
+"""A simulated arm with its gripper and wrist camera: implements the Robot protocol on PyBullet.
+
+Motions are planned by Pinocchio IK + Ruckig and tracked by PyBullet position motors at the physics rate.
+"""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pybullet as p
+
+from robots.config import RobotSpec, load_robot_spec
+from robots.errors import CompservoError
+from robots.kinematics import Kinematics
+from robots.protocol import Observation
+from robots.sim.camera import Frame, WristCamera
+from robots.sim.world import SimWorld
+from robots.smoothing import JointState, Limits, Samples, plan_cartesian_line, plan_joint_move
+from robots.urdf import CAMERA_LINK, FINGER_JOINTS, TCP_LINK, composed_urdf
+
+log = logging.getLogger(__name__)
+
+SETTLE_TICKS = 12          # ticks after a motion so the motors catch up with the final set point
+GRIPPER_TIMEOUT_S = 1.2
+
+
+class SimRobot:
+    def __init__(self, world: SimWorld, spec: RobotSpec | str):
+        self.spec = load_robot_spec(spec) if isinstance(spec, str) else spec
+        self.name = self.spec.name
+        self.world, self.client = world, world.client
+        self.kin = Kinematics(self.spec)
+        self.body = p.loadURDF(str(composed_urdf(self.spec)), basePosition=self.spec.base_position.tolist(),
+                               useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client)
+        names = {p.getJointInfo(self.body, i, physicsClientId=self.client)[1].decode(): i
+                 for i in range(p.getNumJoints(self.body, physicsClientId=self.client))}
+        links = {p.getJointInfo(self.body, i, physicsClientId=self.client)[12].decode(): i
+                 for i in range(p.getNumJoints(self.body, physicsClientId=self.client))}
+        self.arm_joints = [names[n] for n in self.spec.joint_names]
+        self.finger_joints = [names[n] for n in FINGER_JOINTS]
+        self.tcp_link, self.camera_link = links[TCP_LINK], links[CAMERA_LINK]
+        self.finger_links = [links["finger_left"], links["finger_right"]]
+        self.link_index = links
+        self.limits = Limits(self.spec.max_velocity, self.spec.max_acceleration, self.spec.max_jerk)
+        self.camera = WristCamera(self.spec.camera, self.client)
+        g = self.spec.gripper
+        for link in self.finger_links:
+            p.changeDynamics(self.body, link, lateralFriction=g.finger_friction, spinningFriction=0.003,
+                             frictionAnchor=1, physicsClientId=self.client)
+        self._gripper_target = g.max_opening / 2
+        self.reset(self.spec.home)
+
+    # --- state ----------------------------------------------------------------------------------------------
+    def reset(self, q: np.ndarray, opening: float | None = None) -> None:
+        """Teleport to a configuration at rest (scene resets only, never during a task)."""
+        q = np.asarray(q, dtype=float)
+        for j, qi in zip(self.arm_joints, q):
+            p.resetJointState(self.body, j, qi, 0.0, physicsClientId=self.client)
+        half = (self.spec.gripper.max_opening if opening is None else opening) / 2
+        for j in self.finger_joints:
+            p.resetJointState(self.body, j, half, 0.0, physicsClientId=self.client)
+        self._gripper_target = half
+        self.command = JointState.at_rest(q)
+        self._hold()
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        states = p.getJointStates(self.body, self.arm_joints, physicsClientId=self.client)
+        return np.array([s[0] for s in states]), np.array([s[1] for s in states])
+
+    def tcp_pose(self) -> np.ndarray:
+        return self.kin.fk(self.joint_state()[0])
+
+    def link_pose(self, link: int) -> np.ndarray:
+        s = p.getLinkState(self.body, link, computeForwardKinematics=True, physicsClientId=self.client)
+        T = np.eye(4)
+        T[:3, :3] = np.asarray(p.getMatrixFromQuaternion(s[5])).reshape(3, 3)
+        T[:3, 3] = s[4]
+        return T
+
+    def gripper_opening(self) -> float:
+        return float(sum(p.getJointState(self.body, j, physicsClientId=self.client)[0] for j in self.finger_joints))
+
+    # --- camera ---------------------------------------------------------------------------------------------
+    def render(self) -> Frame:
+        return self.camera.render(self.tcp_pose() @ self.spec.camera.T_tcp_cam)
+
+    def observe(self) -> Observation:
+        q, dq = self.joint_state()
+        frame = self.render()
+        return Observation(rgb=frame.rgb, depth=frame.depth, T_world_tcp=self.kin.fk(q),
+                           gripper_opening=self.gripper_opening(), joint_positions=q, joint_velocities=dq,
+                           intrinsics=self.camera.K.copy(), T_tcp_cam=self.spec.camera.T_tcp_cam.copy())
+
+    # --- motion ---------------------------------------------------------------------------------------------
+    def _hold(self) -> None:
+        self._set_motors(self.command.q, np.zeros(self.spec.dof))
+
+    def _set_motors(self, q: np.ndarray, dq: np.ndarray) -> None:
+        p.setJointMotorControlArray(self.body, self.arm_joints, p.POSITION_CONTROL, targetPositions=q.tolist(),
+                                    targetVelocities=dq.tolist(), forces=self.spec.max_effort.tolist(),
+                                    positionGains=[0.6] * self.spec.dof, velocityGains=[1.0] * self.spec.dof,
+                                    physicsClientId=self.client)
+        g = self.spec.gripper
+        p.setJointMotorControlArray(self.body, self.finger_joints, p.POSITION_CONTROL,
+                                    targetPositions=[self._gripper_target] * 2, forces=[g.finger_force] * 2,
+                                    positionGains=[0.3] * 2, velocityGains=[1.0] * 2, physicsClientId=self.client)
+        for j in self.finger_joints:
+            p.setJointMotorControl2(self.body, j, p.POSITION_CONTROL, targetPosition=self._gripper_target,
+                                    force=g.finger_force, maxVelocity=g.finger_speed, physicsClientId=self.client)
+
+    def execute(self, samples: Samples) -> None:
+        for q, dq, ddq in zip(samples.q, samples.dq, samples.ddq):
+            self._set_motors(q, dq)
+            self.world.step()
+        self.command = JointState(samples.q[-1].copy(), samples.dq[-1].copy(), samples.ddq[-1].copy())
+        self._hold()
+        self.world.step(SETTLE_TICKS)
+
+    def solve_ik(self, T_world_tcp: np.ndarray, q_start: np.ndarray | None = None):
+        q0 = self.command.q if q_start is None else q_start
+        posture = dict(q_posture=self.spec.home, posture_gain=0.05) if self.spec.dof > 6 else {}
+        return self.kin.ik(T_world_tcp, q0, **posture)
+
+    def move_to(self, T_world_tcp: np.ndarray) -> bool:
+        res = self.solve_ik(T_world_tcp)
+        if not res.success:
+            log.info("move_to: unreachable goal %s (IK error %.2e m)", np.round(T_world_tcp[:3, 3], 3),
+                     res.position_error)
+            return False
+        self.execute(plan_joint_move(self.command, res.q, self.limits, self.world.dt))
+        return True
+
+    def move_linear(self, T_world_tcp: np.ndarray) -> bool:
+        try:
+            samples = plan_cartesian_line(JointState.at_rest(self.command.q), self.kin.fk(self.command.q),
+                                          T_world_tcp, lambda T, q: self.kin.ik(T, q, max_iterations=50),
+                                          self.limits, self.world.dt)
+        except CompservoError as e:
+            log.info("move_linear: %s", e)
+            return False
+        self.execute(samples)
+        return True
+
+    def _run_gripper(self, target_half: float) -> None:
+        self._gripper_target = target_half
+        self._set_motors(self.command.q, np.zeros(self.spec.dof))
+        last = self.gripper_opening()
+        for tick in range(int(GRIPPER_TIMEOUT_S * 240)):
+            self.world.step()
+            if tick % 12 == 11:
+                now = self.gripper_opening()
+                if abs(now - last) < 2e-4:     # fingers stopped: reached the target or closed on an object
+                    break
+                last = now
+
+    def open_gripper(self) -> None:
+        self._run_gripper(self.spec.gripper.max_opening / 2)
+
+    def close_gripper(self) -> None:
+        self._run_gripper(0.0)
+
+    def go_home(self) -> None:
+        self.execute(plan_joint_move(self.command, self.spec.home, self.limits, self.world.dt))

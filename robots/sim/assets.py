@@ -1,0 +1,550 @@
+"""Procedural geometry and textures for the shape-sorting scenes.
+
+Everything here is generated from parameters (no downloads) and cached on disk: shape prisms and the sorter lid
+are written as Wavefront OBJ (triangles, CCW outward faces, with ``vt`` and ``vn``), textures as PNG. Cache file
+names carry a short hash of the parameters, so a changed parameter never reuses a stale file; writes are atomic so
+that parallel workers sharing a cache never read a half-written file.
+
+Conventions: metres, radians; outlines are (N, 2) float64 arrays, counter-clockwise, convex, with their area
+centroid at the origin and x along the shape's long axis. Prisms are centred (z in ±height/2) so that PyBullet's
+base frame is the centre of mass.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import cv2
+import mapbox_earcut
+import numpy as np
+
+from robots.errors import CompservoError
+
+# Bump when the generators change so cached files from older code are not reused.
+_GENERATOR_VERSION = 1
+
+Hole = tuple[np.ndarray, tuple[float, float], float]
+"""A lid hole: (outline (N, 2) in the hole frame, (x, y) of the hole frame on the lid, yaw of the hole frame)."""
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# 2D outlines
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def polygon_area(outline: np.ndarray) -> float:
+    """Signed area (positive for counter-clockwise)."""
+    x, y = outline[:, 0], outline[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def polygon_centroid(outline: np.ndarray) -> np.ndarray:
+    """Area centroid of a simple polygon."""
+    x, y = outline[:, 0], outline[:, 1]
+    x1, y1 = np.roll(x, -1), np.roll(y, -1)
+    cross = x * y1 - x1 * y
+    area = 0.5 * np.sum(cross)
+    return np.array([np.sum((x + x1) * cross), np.sum((y + y1) * cross)]) / (6.0 * area)
+
+
+def is_convex_ccw(outline: np.ndarray, tol: float = 1e-12) -> bool:
+    """True if every turn is strictly to the left (a convex, counter-clockwise polygon without collinear points)."""
+    e = np.roll(outline, -1, axis=0) - outline
+    e_next = np.roll(e, -1, axis=0)
+    turn = e[:, 0] * e_next[:, 1] - e[:, 1] * e_next[:, 0]
+    return bool(np.all(turn > tol))
+
+
+def _centred(outline: np.ndarray) -> np.ndarray:
+    return outline - polygon_centroid(outline)
+
+
+def trapeze_outline(bottom: float = 0.050, top: float = 0.030, height: float = 0.035) -> np.ndarray:
+    """Isosceles trapezoid with its parallel sides along x (the long bottom base at negative y)."""
+    pts = np.array(
+        [[-bottom / 2, 0.0], [bottom / 2, 0.0], [top / 2, height], [-top / 2, height]], dtype=np.float64
+    )
+    return _centred(pts)
+
+
+def ellipse_outline(length: float = 0.050, width: float = 0.032, n: int = 48) -> np.ndarray:
+    """Ellipse polygon with vertices on the ellipse; n a multiple of 4 keeps the axis extremes exact."""
+    t = np.arange(n) * (2.0 * np.pi / n)
+    return np.column_stack([0.5 * length * np.cos(t), 0.5 * width * np.sin(t)])
+
+
+def semicircle_outline(radius: float = 0.024, n_arc: int = 40) -> np.ndarray:
+    """Half disk with its flat side along x (at negative y after centring) and the arc apex on +y."""
+    t = np.linspace(0.0, np.pi, n_arc + 1)
+    pts = np.column_stack([radius * np.cos(t), radius * np.sin(t)])
+    return _centred(pts)
+
+
+def outline_offset(outline: np.ndarray, d: float, max_step: float = np.radians(15.0)) -> np.ndarray:
+    """Grow a convex CCW outline outward by ``d`` metres (Minkowski sum with a disk).
+
+    Corners become circumscribed polygonal arcs (one vertex per ``max_step`` of turn), so the result contains the
+    exact offset: the gap to the original is ``d`` along edges and at most ``d / cos(max_step / 2)`` at corners.
+    Gentle corners (turn below ``max_step``) get a single mitred vertex, which keeps finely polygonised curves from
+    doubling their vertex count.
+    """
+    outline = np.asarray(outline, dtype=np.float64)
+    if not is_convex_ccw(outline):
+        raise CompservoError("outline_offset needs a convex counter-clockwise outline; reorder or fix the outline")
+    if d < 0:
+        raise CompservoError(f"outline_offset: offset d={d} must be >= 0 (shrinking is not supported)")
+    if d == 0:
+        return outline.copy()
+    e = np.roll(outline, -1, axis=0) - outline
+    edge_angle = np.arctan2(e[:, 1], e[:, 0])
+    # Outward normal of a CCW edge points to its right: edge angle - pi/2.
+    normal_angle = edge_angle - np.pi / 2
+    out: list[np.ndarray] = []
+    n = len(outline)
+    for i in range(n):
+        a0 = normal_angle[i - 1]  # normal of the edge arriving at vertex i
+        turn = (normal_angle[i] - a0) % (2 * np.pi)
+        k = max(1, int(np.ceil(turn / max_step - 1e-9)))
+        h = turn / (2 * k)
+        r = d / np.cos(h)
+        angles = a0 + (2 * np.arange(k) + 1) * h
+        out.append(outline[i] + r * np.column_stack([np.cos(angles), np.sin(angles)]))
+    return np.vstack(out)
+
+
+def _extent_along(outline: np.ndarray, yaw: float) -> float:
+    proj = outline @ np.array([np.cos(yaw), np.sin(yaw)])
+    return float(proj.max() - proj.min())
+
+
+@dataclass(frozen=True, eq=False)
+class ShapeSpec:
+    """One sortable shape.
+
+    ``grasp_yaw`` is the direction (in the shape frame) along which the parallel-jaw fingers close, ``grasp_width``
+    the outline's extent along it; ``symmetric_yaws`` are the yaw offsets that map the outline onto itself (so a
+    pose error is measured modulo them).
+    """
+
+    name: str
+    outline: np.ndarray
+    height: float
+    grasp_yaw: float
+    grasp_width: float
+    symmetric_yaws: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        outline = np.array(self.outline, dtype=np.float64)
+        if outline.ndim != 2 or outline.shape[1] != 2 or len(outline) < 3:
+            raise CompservoError(f"shape {self.name!r}: outline must be an (N>=3, 2) array, got {outline.shape}")
+        if not is_convex_ccw(outline):
+            raise CompservoError(f"shape {self.name!r}: outline must be convex and counter-clockwise")
+        if np.linalg.norm(polygon_centroid(outline)) > 1e-9:
+            raise CompservoError(f"shape {self.name!r}: outline must have its area centroid at the origin")
+        if not self.height > 0:
+            raise CompservoError(f"shape {self.name!r}: height must be positive, got {self.height}")
+        if not self.grasp_width > 0:
+            raise CompservoError(f"shape {self.name!r}: grasp_width must be positive, got {self.grasp_width}")
+        if not self.symmetric_yaws or self.symmetric_yaws[0] != 0.0:
+            raise CompservoError(f"shape {self.name!r}: symmetric_yaws must start with 0.0")
+        outline.setflags(write=False)
+        object.__setattr__(self, "outline", outline)
+
+    def hole_outline(self, clearance: float) -> np.ndarray:
+        """The matching sorter hole: the outline grown by ``clearance`` per side."""
+        return outline_offset(self.outline, clearance)
+
+
+def _make_spec(name: str, outline: np.ndarray, height: float, grasp_yaw: float, sym: tuple[float, ...]) -> ShapeSpec:
+    return ShapeSpec(name, outline, height, grasp_yaw, _extent_along(outline, grasp_yaw), sym)
+
+
+SHAPE_HEIGHT = 0.030
+
+# Grasp axes: across the trapeze's parallel sides and across the oval's minor axis the fingers meet flat or
+# gently curved faces symmetric about the centroid; across the semicircle, flat side to arc apex, because across
+# its diameter the fingers would meet the knife-edge corners.
+SHAPES: dict[str, ShapeSpec] = {
+    "trapeze": _make_spec("trapeze", trapeze_outline(), SHAPE_HEIGHT, np.pi / 2, (0.0,)),
+    "oval": _make_spec("oval", ellipse_outline(), SHAPE_HEIGHT, np.pi / 2, (0.0, np.pi)),
+    "semicircle": _make_spec("semicircle", semicircle_outline(), SHAPE_HEIGHT, np.pi / 2, (0.0,)),
+}
+
+
+def get_shape(name: str) -> ShapeSpec:
+    try:
+        return SHAPES[name]
+    except KeyError:
+        raise CompservoError(f"unknown shape {name!r}; choose one of {sorted(SHAPES)}") from None
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Meshes
+# ----------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Mesh:
+    """A triangle mesh with one index per corner (position, uv and normal share it, as in ``f a/a/a``)."""
+
+    vertices: np.ndarray  # (V, 3) float64
+    uvs: np.ndarray  # (V, 2) float64
+    normals: np.ndarray  # (V, 3) float64, unit
+    faces: np.ndarray  # (F, 3) int64, CCW seen from outside
+
+    def __post_init__(self) -> None:
+        v = len(self.vertices)
+        if self.uvs.shape != (v, 2) or self.normals.shape != (v, 3) or self.vertices.shape != (v, 3):
+            raise ValueError("Mesh: vertices, uvs and normals must have matching lengths")
+        if self.faces.ndim != 2 or self.faces.shape[1] != 3:
+            raise ValueError("Mesh: faces must be (F, 3)")
+        if len(self.faces) and (self.faces.min() < 0 or self.faces.max() >= v):
+            raise ValueError("Mesh: face index out of range")
+
+    def signed_volume(self) -> float:
+        """Positive for a closed mesh with outward faces."""
+        a, b, c = (self.vertices[self.faces[:, k]] for k in range(3))
+        return float(np.sum(np.einsum("ij,ij->i", a, np.cross(b, c))) / 6.0)
+
+
+class _MeshBuilder:
+    def __init__(self) -> None:
+        self.v: list[np.ndarray] = []
+        self.uv: list[np.ndarray] = []
+        self.n: list[np.ndarray] = []
+        self.f: list[np.ndarray] = []
+        self.count = 0
+
+    def add(self, verts: np.ndarray, uvs: np.ndarray, normals: np.ndarray, faces: np.ndarray) -> None:
+        self.v.append(np.asarray(verts, dtype=np.float64))
+        self.uv.append(np.asarray(uvs, dtype=np.float64))
+        self.n.append(np.asarray(normals, dtype=np.float64))
+        self.f.append(np.asarray(faces, dtype=np.int64) + self.count)
+        self.count += len(verts)
+
+    def build(self) -> Mesh:
+        return Mesh(np.vstack(self.v), np.vstack(self.uv), np.vstack(self.n), np.vstack(self.f))
+
+
+def _cap(builder: _MeshBuilder, pts2: np.ndarray, tris: np.ndarray, z: float, up: bool, uv_scale: float,
+         uv_origin: np.ndarray) -> None:
+    """A horizontal face; ``tris`` are CCW seen from +z and get reversed for a downward face."""
+    verts = np.column_stack([pts2, np.full(len(pts2), z)])
+    normal = np.array([0.0, 0.0, 1.0 if up else -1.0])
+    uvs = (pts2 - uv_origin) / uv_scale
+    if not up:
+        uvs = uvs * np.array([-1.0, 1.0])  # mirror so the bottom texture is not seen flipped from below
+        tris = tris[:, ::-1]
+    builder.add(verts, uvs, np.tile(normal, (len(pts2), 1)), tris)
+
+
+def _walls(builder: _MeshBuilder, ring: np.ndarray, z0: float, z1: float, uv_scale: float,
+           smooth_below: float = np.radians(20.0)) -> None:
+    """Vertical walls along a closed ring, facing to the ring's right (outward for a CCW ring).
+
+    Each edge gets its own four vertices so that u can run continuously along the ring; corners whose turn is
+    below ``smooth_below`` share an averaged normal so finely polygonised curves shade smoothly.
+    """
+    p0 = ring
+    p1 = np.roll(ring, -1, axis=0)
+    e = p1 - p0
+    length = np.linalg.norm(e, axis=1)
+    en = np.column_stack([e[:, 1], -e[:, 0]]) / length[:, None]  # right-hand normal
+    # Per-vertex normals: vertex i joins edge i-1 and edge i.
+    prev = np.roll(en, 1, axis=0)
+    cos_turn = np.clip(np.sum(prev * en, axis=1), -1.0, 1.0)
+    smooth = np.arccos(cos_turn) < smooth_below
+    avg = prev + en
+    avg /= np.linalg.norm(avg, axis=1)[:, None]
+    s = np.concatenate([[0.0], np.cumsum(length)])
+    n = len(ring)
+    for i in range(n):
+        j = (i + 1) % n
+        n_start = avg[i] if smooth[i] else en[i]
+        n_end = avg[j] if smooth[j] else en[i]
+        verts = np.array([[*p0[i], z0], [*p1[i], z0], [*p1[i], z1], [*p0[i], z1]])
+        uvs = np.array([[s[i], z0], [s[i + 1], z0], [s[i + 1], z1], [s[i], z1]]) / uv_scale
+        normals = np.array([[*n_start, 0.0], [*n_end, 0.0], [*n_end, 0.0], [*n_start, 0.0]])
+        builder.add(verts, uvs, normals, np.array([[0, 1, 2], [0, 2, 3]]))
+
+
+def prism_mesh(outline: np.ndarray, height: float) -> Mesh:
+    """Closed prism over a convex CCW outline, z in [-height/2, +height/2] (base frame at the centre of mass).
+
+    UVs are metric, scaled by the outline's largest extent: planar on the caps, wrapped along the perimeter on the
+    sides (so texels stay square everywhere).
+    """
+    outline = np.asarray(outline, dtype=np.float64)
+    if not is_convex_ccw(outline):
+        raise CompservoError("prism_mesh needs a convex counter-clockwise outline")
+    if not height > 0:
+        raise CompservoError(f"prism_mesh: height must be positive, got {height}")
+    lo = outline.min(axis=0)
+    scale = float(np.max(outline.max(axis=0) - lo))
+    n = len(outline)
+    fan = np.column_stack([np.zeros(n - 2, dtype=np.int64), np.arange(1, n - 1), np.arange(2, n)])
+    b = _MeshBuilder()
+    _cap(b, outline, fan, height / 2, True, scale, lo)
+    _cap(b, outline, fan, -height / 2, False, scale, lo)
+    _walls(b, outline, -height / 2, height / 2, scale)
+    return b.build()
+
+
+def _rot2(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def _segments_intersect(a: np.ndarray, b: np.ndarray) -> bool:
+    """True if any edge of closed ring a crosses or touches any edge of closed ring b."""
+    a0, a1 = a, np.roll(a, -1, axis=0)
+    b0, b1 = b, np.roll(b, -1, axis=0)
+
+    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0])
+
+    A0, A1 = a0[:, None], a1[:, None]
+    B0, B1 = b0[None], b1[None]
+    d1 = orient(A0, A1, B0)
+    d2 = orient(A0, A1, B1)
+    d3 = orient(B0, B1, A0)
+    d4 = orient(B0, B1, A1)
+    return bool(np.any((d1 * d2 <= 0) & (d3 * d4 <= 0)))
+
+
+def _point_in_convex(p: np.ndarray, ring: np.ndarray) -> bool:
+    e = np.roll(ring, -1, axis=0) - ring
+    w = p - ring
+    return bool(np.all(e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0] > 0))
+
+
+def place_hole(outline: np.ndarray, xy: Sequence[float], yaw: float) -> np.ndarray:
+    """The hole outline in lid coordinates."""
+    return np.asarray(outline, dtype=np.float64) @ _rot2(yaw).T + np.asarray(xy, dtype=np.float64)
+
+
+def lid_mesh(width: float, depth: float, thickness: float, holes: Iterable[Hole],
+             min_wall: float = 1e-3) -> Mesh:
+    """Rectangular slab (x in ±width/2, y in ±depth/2, z in ±thickness/2) with vertical through-holes.
+
+    Caps are triangulated with earcut, walls face out of the material (outward on the rim, into each hole).
+    Holes must be convex, lie at least ``min_wall`` inside the rim and not touch each other.
+    """
+    if not (width > 0 and depth > 0 and thickness > 0):
+        raise CompservoError(f"lid_mesh: width, depth, thickness must be positive, got {width}, {depth}, {thickness}")
+    rim = np.array([[-width / 2, -depth / 2], [width / 2, -depth / 2], [width / 2, depth / 2],
+                    [-width / 2, depth / 2]])
+    rings: list[np.ndarray] = []
+    for k, (outline, xy, yaw) in enumerate(holes):
+        ring = place_hole(outline, xy, yaw)
+        if not is_convex_ccw(ring):
+            raise CompservoError(f"lid_mesh: hole {k} outline must be convex and counter-clockwise")
+        if np.any(np.abs(ring[:, 0]) > width / 2 - min_wall) or np.any(np.abs(ring[:, 1]) > depth / 2 - min_wall):
+            raise CompservoError(
+                f"lid_mesh: hole {k} at {tuple(xy)} reaches within {min_wall} m of the lid rim; "
+                "move it inward or enlarge the lid")
+        for m, other in enumerate(rings):
+            if (_segments_intersect(ring, other) or _point_in_convex(ring[0], other)
+                    or _point_in_convex(other[0], ring)):
+                raise CompservoError(f"lid_mesh: holes {m} and {k} overlap; move them apart")
+        rings.append(ring)
+
+    pts2 = np.vstack([rim, *rings]) if rings else rim
+    ring_ends = np.cumsum([len(rim)] + [len(r) for r in rings]).astype(np.uint32)
+    tris = mapbox_earcut.triangulate_float64(pts2, ring_ends).reshape(-1, 3).astype(np.int64)
+    # earcut's winding is not specified: make every triangle CCW seen from +z.
+    a, b_, c = pts2[tris[:, 0]], pts2[tris[:, 1]], pts2[tris[:, 2]]
+    area2 = (b_[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b_[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    tris[area2 < 0] = tris[area2 < 0][:, ::-1]
+    # A collinear vertex that earcut skipped would leave a T-junction with the walls; catch it here, not in physics.
+    if len(np.unique(tris)) != len(pts2) or np.min(np.abs(area2)) <= 1e-14:
+        raise RuntimeError("lid_mesh: earcut produced an incomplete or degenerate triangulation")
+    expected = width * depth - sum(polygon_area(r) for r in rings)
+    if abs(0.5 * np.sum(np.abs(area2)) - expected) > 1e-9 * max(1.0, expected):
+        raise RuntimeError("lid_mesh: earcut triangulation area does not match the slab area")
+
+    scale = max(width, depth)
+    origin = np.array([-width / 2, -depth / 2])
+    b = _MeshBuilder()
+    _cap(b, pts2, tris, thickness / 2, True, scale, origin)
+    _cap(b, pts2, tris, -thickness / 2, False, scale, origin)
+    _walls(b, rim, -thickness / 2, thickness / 2, scale)
+    for ring in rings:
+        # A reversed (clockwise) ring makes the walls face to its right, i.e. into the hole.
+        _walls(b, ring[::-1], -thickness / 2, thickness / 2, scale)
+    return b.build()
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Files and cache
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def obj_text(mesh: Mesh, comment: str = "") -> str:
+    lines = [f"# compservo procedural mesh {comment}".rstrip()]
+    lines += [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in mesh.vertices]
+    lines += [f"vt {u:.6g} {v:.6g}" for u, v in mesh.uvs]
+    lines += [f"vn {x:.6g} {y:.6g} {z:.6g}" for x, y, z in mesh.normals]
+    lines += [f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}" for a, b, c in mesh.faces + 1]
+    return "\n".join(lines) + "\n"
+
+
+def write_obj(path: str | os.PathLike[str], mesh: Mesh, comment: str = "") -> Path:
+    """Write ``mesh`` as a Wavefront OBJ (atomically) and return the path."""
+    path = Path(path)
+    _atomic_write_bytes(path, obj_text(mesh, comment).encode("ascii"))
+    return path
+
+
+def _param_hash(params: object) -> str:
+    blob = json.dumps({"v": _GENERATOR_VERSION, "p": params}, sort_keys=True).encode()
+    return hashlib.sha256(blob).hexdigest()[:10]
+
+
+def _rounded(a: np.ndarray | float | Sequence[float]) -> list | float:
+    # Round to 0.1 µm so float noise does not defeat the cache, while real changes still do.
+    return np.round(np.asarray(a, dtype=np.float64), 7).tolist()
+
+
+def ensure_shape_obj(cache_dir: str | os.PathLike[str], name: str) -> Path:
+    """Path to the cached prism OBJ of shape ``name`` (generated on first use)."""
+    spec = get_shape(name)
+    key = _param_hash({"shape": name, "outline": _rounded(spec.outline), "height": _rounded(spec.height)})
+    path = Path(cache_dir) / f"shape_{name}_{key}.obj"
+    if not path.exists():
+        write_obj(path, prism_mesh(spec.outline, spec.height), comment=f"shape {name}")
+    return path
+
+
+def ensure_lid_obj(cache_dir: str | os.PathLike[str], width: float, depth: float, thickness: float,
+                   holes: Sequence[Hole]) -> Path:
+    """Path to the cached lid OBJ with these holes (generated on first use)."""
+    params = {
+        "lid": _rounded([width, depth, thickness]),
+        "holes": [[_rounded(o), _rounded(xy), _rounded(float(yaw))] for o, xy, yaw in holes],
+    }
+    path = Path(cache_dir) / f"lid_{_param_hash(params)}.obj"
+    if not path.exists():
+        write_obj(path, lid_mesh(width, depth, thickness, holes), comment="lid")
+    return path
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Textures
+# ----------------------------------------------------------------------------------------------------------------
+
+TEXTURE_KINDS = ("wood", "noise", "speckle", "checker_noise")
+
+
+def _value_noise(rng: np.random.Generator, size: int, octaves: int = 6, base_cells: int = 4,
+                 persistence: float = 0.8) -> np.ndarray:
+    """Multi-octave value noise in [0, 1]; each octave is a random grid upsampled bicubically."""
+    acc = np.zeros((size, size), dtype=np.float32)
+    amp, total = 1.0, 0.0
+    cells = base_cells
+    for _ in range(octaves):
+        cells_clamped = min(cells, size)
+        grid = rng.random((cells_clamped + 1, cells_clamped + 1), dtype=np.float32)
+        acc += amp * cv2.resize(grid, (size, size), interpolation=cv2.INTER_CUBIC)
+        total += amp
+        amp *= persistence
+        cells *= 2
+    acc /= total
+    lo, hi = np.percentile(acc, [1, 99])
+    return np.clip((acc - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
+
+
+def _speckles(rng: np.random.Generator, size: int, density: float = 0.012) -> np.ndarray:
+    """Small soft dots of random sign in [-1, 1]; sharp features give flow something to lock onto."""
+    field = np.zeros((size, size), dtype=np.float32)
+    n = int(density * size * size)
+    ys = rng.integers(0, size, n)
+    xs = rng.integers(0, size, n)
+    field[ys, xs] = rng.choice(np.array([-1.0, 1.0], dtype=np.float32), n)
+    sigma = 1.0
+    field = cv2.GaussianBlur(field, (0, 0), sigmaX=sigma, borderType=cv2.BORDER_REFLECT)
+    # Scale so a lone dot peaks at 1 (the discrete Gaussian's centre weight), then clip where dots overlap.
+    return np.clip(field * (2.0 * np.pi * sigma**2), -1.0, 1.0)
+
+
+def procedural_texture(seed: int, size: int = 256, base_rgb: Sequence[int] = (180, 140, 90),
+                       kind: str = "noise") -> np.ndarray:
+    """A (size, size, 3) uint8 RGB texture around ``base_rgb``; same arguments → same image.
+
+    Variation is additive around the base colour (not multiplicative) so dark colours keep their contrast.
+    """
+    if kind not in TEXTURE_KINDS:
+        raise CompservoError(f"unknown texture kind {kind!r}; choose one of {list(TEXTURE_KINDS)}")
+    if not 8 <= size <= 4096:
+        raise CompservoError(f"texture size {size} out of range [8, 4096]")
+    base = np.asarray(base_rgb, dtype=np.float32)
+    if base.shape != (3,) or np.any(base < 0) or np.any(base > 255):
+        raise CompservoError(f"base_rgb must be three values in [0, 255], got {tuple(base_rgb)}")
+    rng = np.random.default_rng([int(seed), TEXTURE_KINDS.index(kind), size])
+    fine = _value_noise(rng, size, octaves=6, base_cells=4)
+    if kind == "noise":
+        lum = 130.0 * (fine - 0.5)
+        tint = np.zeros((size, size, 3), dtype=np.float32)
+    elif kind == "wood":
+        # Rings of a log seen from the side: a wavy grain along x, distorted by low-frequency noise.
+        warp = _value_noise(rng, size, octaves=3, base_cells=2)
+        y = np.linspace(0.0, 1.0, size, dtype=np.float32)[:, None]
+        rings = np.sin(2 * np.pi * (9.0 * y + 1.5 * warp + 0.15 * fine))
+        grain = _value_noise(rng, size, octaves=2, base_cells=64)
+        lum = 45.0 * rings + 40.0 * (fine - 0.5) + 25.0 * (grain - 0.5)
+        tint = np.zeros((size, size, 3), dtype=np.float32)
+    elif kind == "speckle":
+        lum = 60.0 * (fine - 0.5) + 80.0 * _speckles(rng, size)
+        tint = np.zeros((size, size, 3), dtype=np.float32)
+    else:  # checker_noise
+        cells = 8
+        idx = (np.arange(size) * cells) // size
+        checker = ((idx[:, None] + idx[None, :]) % 2).astype(np.float32) * 2.0 - 1.0
+        lum = 35.0 * checker + 60.0 * (fine - 0.5)
+        # A slight per-cell hue shift so neighbouring cells differ in colour, not only brightness.
+        cell_tint = rng.normal(0.0, 12.0, (cells, cells, 3)).astype(np.float32)
+        tint = cell_tint[idx[:, None], idx[None, :]]
+    img = base[None, None, :] + lum[..., None] + tint
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def mean_gradient_magnitude(img: np.ndarray) -> float:
+    """Mean Sobel gradient magnitude of the grey image (grey levels per pixel); a proxy for flow-trackability."""
+    grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32) if img.ndim == 3 else img.astype(np.float32)
+    gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    return float(np.mean(np.hypot(gx, gy)))
+
+
+def ensure_texture_png(cache_dir: str | os.PathLike[str], seed: int, base_rgb: Sequence[int] = (180, 140, 90),
+                       kind: str = "noise", size: int = 256) -> Path:
+    """Path to the cached PNG of ``procedural_texture(seed, size, base_rgb, kind)`` (generated on first use)."""
+    rgb = [int(c) for c in base_rgb]
+    key = _param_hash({"tex": kind, "seed": int(seed), "rgb": rgb, "size": int(size)})
+    path = Path(cache_dir) / f"tex_{kind}_{int(seed)}_{key}.png"
+    if not path.exists():
+        img = procedural_texture(seed, size, rgb, kind)
+        ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        if not ok:
+            raise RuntimeError(f"PNG encoding failed for {path.name}")
+        _atomic_write_bytes(path, buf.tobytes())
+    return path

@@ -1,0 +1,67 @@
+"""The wrist RGB-D camera on PyBullet's TinyRenderer: exact intrinsics, metric depth, known T_tcp_cam."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as p
+
+from robots.config import CameraSpec
+
+# OpenGL looks along -z with y up; OpenCV (our convention) looks along +z with y down.
+T_CV_GL = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+@dataclass
+class Frame:
+    rgb: np.ndarray           # (H, W, 3) uint8
+    depth: np.ndarray         # (H, W) float32 metres, 0 where nothing was hit (beyond far)
+    segmentation: np.ndarray  # (H, W) int32 body unique ids, -1 for background (sim ground truth)
+
+
+class WristCamera:
+    def __init__(self, spec: CameraSpec, client: int):
+        self.spec, self.client = spec, client
+        self.width, self.height = spec.width, spec.height
+        self.projection = p.computeProjectionMatrixFOV(fov=spec.vertical_fov_deg, aspect=spec.width / spec.height,
+                                                       nearVal=spec.near, farVal=spec.far)
+        self.K = intrinsics_from_projection(self.projection, self.width, self.height)
+
+    def render(self, T_world_cam: np.ndarray) -> Frame:
+        view = np.linalg.inv(T_world_cam @ T_CV_GL)
+        _, _, rgba, zbuf, seg = p.getCameraImage(
+            self.width, self.height, viewMatrix=view.T.reshape(-1).tolist(), projectionMatrix=self.projection,
+            renderer=p.ER_TINY_RENDERER, lightDirection=[0.4, -0.3, 1.0], shadow=1, lightAmbientCoeff=0.55,
+            lightDiffuseCoeff=0.45, lightSpecularCoeff=0.05, physicsClientId=self.client)
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)
+        zbuf = np.asarray(zbuf, dtype=np.float64).reshape(self.height, self.width)
+        near, far = self.spec.near, self.spec.far
+        depth = (far * near / (far - (far - near) * zbuf)).astype(np.float32)
+        depth[zbuf >= 1.0 - 1e-7] = 0.0
+        seg = np.asarray(seg, dtype=np.int32).reshape(self.height, self.width)
+        return Frame(np.ascontiguousarray(rgba[..., :3]), depth, seg)
+
+
+def intrinsics_from_projection(P, width: int, height: int) -> np.ndarray:
+    """OpenCV K for TinyRenderer's column-major projection matrix (see DESIGN.md §3 for the -1 in cy)."""
+    P = np.asarray(P, dtype=float)
+    K = np.eye(3)
+    K[0, 0] = P[0] * width / 2
+    K[1, 1] = P[5] * height / 2
+    K[0, 2] = width / 2 * (1 - P[8])
+    K[1, 2] = height / 2 * (1 + P[9]) - 1
+    return K
+
+
+def backproject(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(H, W, 3) camera-frame points for a metric depth image (OpenCV axes)."""
+    h, w = depth.shape
+    u, v = np.meshgrid(np.arange(w), np.arange(h))
+    z = depth.astype(np.float64)
+    return np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], axis=-1)
+
+
+def project(points_cam: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(N, 2) pixel coordinates (u, v) of (N, 3) camera-frame points."""
+    pts = np.asarray(points_cam, dtype=float)
+    return np.stack([K[0, 0] * pts[:, 0] / pts[:, 2] + K[0, 2], K[1, 1] * pts[:, 1] / pts[:, 2] + K[1, 2]], axis=1)
