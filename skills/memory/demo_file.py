@@ -160,8 +160,10 @@ class _Reader:
             raise self.fail(path, f"has dtype {item.dtype}; expected {np.dtype(dtype)}")
         return item
 
-    def array(self, path: str, dtype: type | None = None) -> np.ndarray:
+    def array(self, path: str, dtype: type | None = None, shape: tuple[int, ...] | None = None) -> np.ndarray:
         ds = self.dataset(path, dtype)
+        if shape is not None and ds.shape != shape:
+            raise self.fail(path, f"has shape {ds.shape}; expected {shape} (image_height x image_width)")
         try:
             return ds[()]
         except (OSError, RuntimeError, ValueError) as e:
@@ -197,7 +199,7 @@ def _read_keyframe(r: _Reader, i: int, h: int, w: int) -> Keyframe:
             frame=r.attr(p, "frame", int),
             **{name: r.attr(p, name, str) for name in _KEYFRAME_STR_ATTRS},
             rel_motion=r.array(f"{p}/rel_motion"),
-            rgb=r.array(f"{p}/rgb", np.uint8),
+            rgb=r.array(f"{p}/rgb", np.uint8, (h, w, 3)),
             depth=r.depth(f"{p}/depth", (h, w)),
             mask=r.mask(f"{p}/mask", (h, w)),
         )
@@ -208,7 +210,7 @@ def _read_keyframe(r: _Reader, i: int, h: int, w: int) -> Keyframe:
 def _read_optional_frames(r: _Reader, n: int, h: int, w: int) -> dict[str, np.ndarray | None]:
     out: dict[str, np.ndarray | None] = {"frame_rgb": None, "frame_depth": None, "frame_mask": None}
     if "frames/rgb" in r.f:
-        out["frame_rgb"] = r.array("frames/rgb", np.uint8)
+        out["frame_rgb"] = r.array("frames/rgb", np.uint8, (n, h, w, 3))
     if "frames/depth" in r.f:
         out["frame_depth"] = r.depth("frames/depth", (n, h, w))
     if "frames/mask" in r.f:
@@ -224,14 +226,18 @@ def _check_version(r: _Reader) -> None:
         )
 
 
+def _keyframe_count(r: _Reader) -> int:
+    if "keyframes" not in r.f:
+        raise r.fail("keyframes", "is missing")
+    return r.attr("keyframes", "count", int)
+
+
 def _decode(r: _Reader) -> Demonstration:
     _check_version(r)
     h, w = r.attr("", "image_height", int), r.attr("", "image_width", int)
     if h < 1 or w < 1:
         raise r.fail("image_height", f"and image_width must be positive, got {h}x{w}")
-    count = r.attr("keyframes", "count", int) if "keyframes" in r.f else None
-    if count is None:
-        raise r.fail("keyframes", "is missing")
+    count = _keyframe_count(r)
     state = {name: r.array(name) for name in ("intrinsics", "T_tcp_cam", *_STATE_FIELDS)}
     n = state["tcp_poses"].shape[0] if state["tcp_poses"].ndim == 3 else 0
     try:
@@ -296,11 +302,9 @@ def read_header(path: str | Path) -> DemoHeader:
         r = _Reader(f, str(path))
         try:
             _check_version(r)
-            count = r.attr("keyframes", "count", int) if "keyframes" in f else None
-            if count is None:
-                raise r.fail("keyframes", "is missing")
+            poses = r.dataset("tcp_poses")
             names = []
-            for i in range(count):
+            for i in range(_keyframe_count(r)):
                 if f"keyframes/{i}" not in f:
                     raise r.fail(f"keyframes/{i}", "is missing")
                 names.append(r.attr(f"keyframes/{i}", "name", str))
@@ -308,7 +312,7 @@ def read_header(path: str | Path) -> DemoHeader:
                 robot=r.attr("", "robot", str),
                 task=r.attr("", "task", str),
                 target_object=r.attr("", "target_object", str),
-                num_frames=int(r.dataset("tcp_poses").shape[0]),
+                num_frames=int(poses.shape[0]) if poses.ndim else 0,
                 keyframe_names=tuple(names),
                 attempts=r.attr("", "attempts", int),
                 bytes=path.stat().st_size,

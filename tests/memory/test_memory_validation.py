@@ -146,7 +146,7 @@ def test_image_size_mismatch(path):
         del f["keyframes/3/rgb"]
         f["keyframes/3/rgb"] = rgb[:128]
     _edit(path, shrink)
-    _fails(path, "field keyframes/3")
+    _fails(path, "field keyframes/3/rgb has shape (128, 256, 3)")
 
 
 def test_depth_stored_as_float_is_rejected(path):
