@@ -80,7 +80,8 @@ class Kinematics:
             JJt = J @ J.T + damping * np.eye(6)
             dq = J.T @ np.linalg.solve(JJt, err)
             if q_posture is not None and posture_gain > 0:
-                null = np.eye(self.dof) - J.T @ np.linalg.solve(JJt, J)
+                # Exact null-space projector: the damped one would leak the posture pull into the TCP.
+                null = np.eye(self.dof) - np.linalg.pinv(J) @ J
                 dq += posture_gain * null @ (np.asarray(q_posture) - q)
             norm = np.linalg.norm(dq)
             if norm > max_step:

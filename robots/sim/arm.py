@@ -133,7 +133,7 @@ class SimRobot:
     def move_linear(self, T_world_tcp: np.ndarray) -> bool:
         try:
             samples = plan_cartesian_line(JointState.at_rest(self.command.q), self.kin.fk(self.command.q),
-                                          T_world_tcp, lambda T, q: self.kin.ik(T, q, max_iterations=50),
+                                          T_world_tcp, lambda T, q: self.kin.ik(T, q, max_iterations=50, tol_pos=1e-9, tol_rot=1e-8),
                                           self.limits, self.world.dt)
         except CompservoError as e:
             log.info("move_linear: %s", e)

@@ -1,0 +1,312 @@
+"""The two task scenes as gymnasium environments: shape sorting and pick-and-place.
+
+An action is a TCP goal pose plus a gripper command; observations carry no masks and no object poses.
+Ground truth (object poses, segmentation, success stages) is in `info` and in `GroundTruth`, for scripted
+experts, success checks and metrics only.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+
+from robots.config import load_robot_spec
+from robots.errors import CompservoError
+from robots.paths import cache_dir
+from robots.sim.arm import SimRobot
+from robots.sim.assets import SHAPES, ensure_lid_obj, ensure_shape_obj, ensure_texture_png, get_shape
+from robots.sim.world import SimWorld
+
+TASKS = ("shape_sort", "pick_and_place")
+YAW_RANGES = {"easy": np.pi / 6, "hard": np.pi / 2}
+
+# Sorter box: lid with three holes along its x axis, walls below; all metres.
+SORTER_SIZE = (0.24, 0.10, 0.065)          # outer x, y, height (top of lid)
+SORTER_WALL = 0.006
+LID_THICKNESS = 0.008
+HOLE_X = {"trapeze": -0.075, "oval": 0.0, "semicircle": 0.075}
+SURFACE_SIZE = (0.12, 0.12, 0.004)         # red pick-and-place target
+SHAPE_COLOURS = {"trapeze": (60, 110, 200), "oval": (230, 180, 40), "semicircle": (60, 170, 80)}
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    task: str = "shape_sort"
+    robot: str = "iiwa"
+    target_object: str = "trapeze"              # a shape name, or "random" (drawn per seed)
+    objects: tuple[str, ...] = ()               # shapes on the table; () means just the target
+    yaw_range: float = YAW_RANGES["hard"]        # object yaw drawn from +-yaw_range about the hole's yaw
+    position_range: float = 0.05                 # object position drawn from +-range per axis
+    fixture_position_jitter: float = 0.01        # sorter / surface position +-jitter per axis
+    fixture_yaw_jitter: float = np.deg2rad(5.0)
+    hole_clearance: float = 0.002                # per side: 4 mm in total
+    min_object_distance: float = 0.085           # between object centres in the multi-object variant
+
+    def __post_init__(self):
+        if self.task not in TASKS:
+            raise CompservoError(f"unknown task '{self.task}'; choose one of: {', '.join(TASKS)}")
+        load_robot_spec(self.robot)  # validates the robot name
+        names = set(self.objects) | ({self.target_object} - {"random"})
+        for n in names:
+            get_shape(n)
+        if self.objects and self.target_object != "random" and self.target_object not in self.objects:
+            raise CompservoError(f"target object {self.target_object} is not among the scene objects {self.objects}")
+        if not 0 <= self.yaw_range <= np.pi:
+            raise CompservoError(f"yaw_range must be in [0, pi], got {self.yaw_range}")
+        if not 0 <= self.position_range <= 0.15:
+            raise CompservoError(f"position_range must be in [0, 0.15] m, got {self.position_range}")
+        if not 0.0005 <= self.hole_clearance <= 0.01:
+            raise CompservoError(f"hole_clearance must be in [0.5, 10] mm per side, got {self.hole_clearance * 1e3} mm")
+
+    @classmethod
+    def named_yaw_range(cls, name: str) -> float:
+        try:
+            return YAW_RANGES[name]
+        except KeyError:
+            raise CompservoError(f"unknown yaw range '{name}'; choose one of: {', '.join(YAW_RANGES)}") from None
+
+
+def yaw_pose(xyz, yaw: float) -> np.ndarray:
+    T = np.eye(4)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T[:3, 3] = xyz
+    return T
+
+
+def yaw_of(T: np.ndarray) -> float:
+    return float(np.arctan2(T[1, 0], T[0, 0]))
+
+
+@dataclass
+class GroundTruth:
+    """Simulator truth for experts, success checks and metrics. The method never reads it."""
+    object_ids: dict[str, int] = field(default_factory=dict)     # shape name -> body id
+    target: str = ""
+    fixture_ids: tuple[int, ...] = ()                             # sorter (lid, walls) or red surface
+    T_world_fixture: np.ndarray = field(default_factory=lambda: np.eye(4))
+    holes: dict[str, np.ndarray] = field(default_factory=dict)   # shape name -> T_world_hole (lid top centre)
+    lid_top_z: float = 0.0
+    surface_top_z: float = 0.0
+
+
+class TaskEnv(gym.Env):
+    """One task scene with one robot. `reset(seed)` rebuilds the world: same seed, same scene."""
+
+    metadata = {"render_modes": ["rgb_array"]}
+
+    def __init__(self, config: SceneConfig | None = None, gui: bool = False, **overrides):
+        config = replace(config or SceneConfig(), **overrides)
+        self.config, self.gui = config, gui
+        self.spec_robot = load_robot_spec(config.robot)
+        h, w = self.spec_robot.camera.height, self.spec_robot.camera.width
+        self.observation_space = gym.spaces.Dict({
+            "rgb": gym.spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "depth": gym.spaces.Box(0.0, np.inf, (h, w), np.float32),
+            "tcp_pose": gym.spaces.Box(-np.inf, np.inf, (4, 4), np.float64),
+            "gripper_opening": gym.spaces.Box(0.0, 1.0, (), np.float64),
+            "joint_positions": gym.spaces.Box(-np.inf, np.inf, (self.spec_robot.dof,), np.float64),
+        })
+        # gripper: 1 = open, 0 = close, anything else = keep; motion: 0 = joint move, 1 = straight line.
+        self.action_space = gym.spaces.Dict({
+            "tcp_pose": gym.spaces.Box(-np.inf, np.inf, (4, 4), np.float64),
+            "gripper": gym.spaces.Box(-1.0, 1.0, (), np.float64),
+            "motion": gym.spaces.Discrete(2),
+        })
+        self.world: SimWorld | None = None
+        self.robot: SimRobot | None = None
+        self.truth = GroundTruth()
+        self._assets = cache_dir("assets")
+
+    # --- building ---------------------------------------------------------------------------------------------
+    def _build_table(self, rng) -> None:
+        # A large texture so the table keeps millimetre-scale detail across its 1.2 m (flow needs texture).
+        tex = self.world.load_texture(ensure_texture_png(self._assets, int(rng.integers(8)), (150, 120, 90), "speckle",
+                                                         size=1024))
+        self.world.table_id = self.world.add_box([0.6, 0.6, 0.02], [0.35, 0.0, -0.02], texture=tex, friction=0.8)
+
+    def _add_shape(self, name: str, xy, yaw: float, tex_seed: int) -> int:
+        spec, c = get_shape(name), self.world.client
+        path = str(ensure_shape_obj(self._assets, name))
+        col = p.createCollisionShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
+        body = p.createMultiBody(0.05, col, vis, basePosition=[xy[0], xy[1], spec.height / 2 + 1e-4],
+                                 baseOrientation=p.getQuaternionFromEuler([0, 0, yaw]), physicsClientId=c)
+        tex = self.world.load_texture(ensure_texture_png(self._assets, tex_seed, SHAPE_COLOURS[name], "speckle"))
+        p.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+        p.changeDynamics(body, -1, lateralFriction=1.0, spinningFriction=0.002, rollingFriction=0.0001,
+                         physicsClientId=c)
+        return body
+
+    def _build_fixture(self, rng) -> None:
+        cfg, c = self.config, self.world.client
+        centre = self.spec_robot.target_center + rng.uniform(-1, 1, 2) * cfg.fixture_position_jitter
+        yaw = float(rng.uniform(-1, 1) * cfg.fixture_yaw_jitter)
+        if cfg.task == "pick_and_place":
+            sx, sy, sz = SURFACE_SIZE
+            tex = self.world.load_texture(ensure_texture_png(self._assets, int(rng.integers(8)), (200, 30, 30), "noise"))
+            body = self.world.add_box([sx / 2, sy / 2, sz / 2], [centre[0], centre[1], sz / 2], yaw=yaw, texture=tex)
+            self.truth.fixture_ids = (body,)
+            self.truth.T_world_fixture = yaw_pose([centre[0], centre[1], sz], yaw)
+            self.truth.surface_top_z = sz
+            return
+        sx, sy, sz = SORTER_SIZE
+        holes = [(get_shape(n).hole_outline(cfg.hole_clearance), (HOLE_X[n], 0.0), 0.0) for n in SHAPES]
+        lid_path = str(ensure_lid_obj(self._assets, sx, sy, LID_THICKNESS, holes))
+        lid_z = sz - LID_THICKNESS / 2
+        quat = p.getQuaternionFromEuler([0, 0, yaw])
+        col = p.createCollisionShape(p.GEOM_MESH, fileName=lid_path, flags=p.GEOM_FORCE_CONCAVE_TRIMESH,
+                                     physicsClientId=c)
+        vis = p.createVisualShape(p.GEOM_MESH, fileName=lid_path, physicsClientId=c)
+        lid = p.createMultiBody(0, col, vis, basePosition=[centre[0], centre[1], lid_z], baseOrientation=quat,
+                                physicsClientId=c)
+        tex = self.world.load_texture(ensure_texture_png(self._assets, int(rng.integers(8)), (200, 70, 40), "checker_noise"))
+        p.changeVisualShape(lid, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+        # Walls (four boxes) below the lid, one static compound body.
+        wall_h = sz - LID_THICKNESS
+        t = SORTER_WALL
+        halves = [[sx / 2, t / 2, wall_h / 2], [sx / 2, t / 2, wall_h / 2], [t / 2, sy / 2, wall_h / 2], [t / 2, sy / 2, wall_h / 2]]
+        offsets = [[0, sy / 2 - t / 2, 0], [0, -sy / 2 + t / 2, 0], [sx / 2 - t / 2, 0, 0], [-sx / 2 + t / 2, 0, 0]]
+        cols = p.createCollisionShapeArray([p.GEOM_BOX] * 4, halfExtents=halves, collisionFramePositions=offsets,
+                                           physicsClientId=c)
+        viss = p.createVisualShapeArray([p.GEOM_BOX] * 4, halfExtents=halves, visualFramePositions=offsets,
+                                        rgbaColors=[[0.75, 0.3, 0.2, 1]] * 4, physicsClientId=c)
+        walls = p.createMultiBody(0, cols, viss, basePosition=[centre[0], centre[1], wall_h / 2], baseOrientation=quat,
+                                  physicsClientId=c)
+        p.changeVisualShape(walls, -1, textureUniqueId=tex, physicsClientId=c)
+        self.truth.fixture_ids = (lid, walls)
+        T_fix = yaw_pose([centre[0], centre[1], sz], yaw)
+        self.truth.T_world_fixture = T_fix
+        self.truth.lid_top_z = sz
+        self.truth.holes = {n: T_fix @ yaw_pose([HOLE_X[n], 0.0, 0.0], 0.0) for n in SHAPES}
+
+    def _place_objects(self, rng) -> None:
+        cfg = self.config
+        target = cfg.target_object if cfg.target_object != "random" else str(rng.choice(sorted(SHAPES)))
+        names = list(cfg.objects) if cfg.objects else [target]
+        if target not in names:
+            names.append(target)
+        fixture_yaw = yaw_of(self.truth.T_world_fixture)
+        centre = self.spec_robot.object_center
+        spread = cfg.position_range if len(names) == 1 else max(cfg.position_range, 0.08)
+        for _ in range(1000):
+            xy = centre + rng.uniform(-1, 1, (len(names), 2)) * spread
+            d = np.linalg.norm(xy[:, None] - xy[None], axis=-1) + np.eye(len(names))
+            if len(names) == 1 or d.min() >= cfg.min_object_distance:
+                break
+        else:
+            raise CompservoError("could not place the objects without overlap; widen position_range")
+        yaws = fixture_yaw + rng.uniform(-1, 1, len(names)) * cfg.yaw_range
+        self.truth.target = target
+        self.truth.object_ids = {n: self._add_shape(n, xy[i], float(yaws[i]), int(rng.integers(1 << 16)))
+                                 for i, n in enumerate(names)}
+
+    # --- gym API ----------------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        if self.world is not None:
+            self.world.close()
+        self.world = SimWorld(gui=self.gui)
+        self.truth = GroundTruth()
+        self._build_table(rng)
+        self._build_fixture(rng)
+        self._place_objects(rng)
+        self.robot = SimRobot(self.world, self.spec_robot)
+        self.world.step(60)   # let the objects settle on the table
+        return self._obs(), self._info()
+
+    def step(self, action: dict):
+        pose = action.get("tcp_pose")
+        moved = True
+        if pose is not None:
+            pose = np.asarray(pose, dtype=float)
+            moved = self.robot.move_linear(pose) if int(action.get("motion", 0)) == 1 else self.robot.move_to(pose)
+        g = action.get("gripper")
+        if g is not None and g >= 0.5:
+            self.robot.open_gripper()
+        elif g is not None and 0.0 <= g < 0.5:
+            self.robot.close_gripper()
+        info = self._info()
+        info["moved"] = moved
+        success = info["success"]
+        return self._obs(), float(success), success, False, info
+
+    def render(self):
+        return self.robot.render().rgb
+
+    def close(self):
+        if self.world is not None:
+            self.world.close()
+            self.world = None
+
+    # --- observation and truth -----------------------------------------------------------------------------------
+    def _obs(self) -> dict:
+        o = self.robot.observe()
+        return {"rgb": o.rgb, "depth": o.depth, "tcp_pose": o.T_world_tcp, "gripper_opening": o.gripper_opening,
+                "joint_positions": o.joint_positions}
+
+    def object_pose(self, name: str | None = None) -> np.ndarray:
+        return self.world.body_pose(self.truth.object_ids[name or self.truth.target])
+
+    def foreground_mask(self, segmentation: np.ndarray, label: str) -> np.ndarray:
+        """Demo-side mask from the sim segmentation: 'target_shape' or the fixture. Never robot pixels."""
+        ids = (self.truth.object_ids[self.truth.target],) if label == "target_shape" else self.truth.fixture_ids
+        return np.isin(segmentation, ids)
+
+    def _info(self) -> dict:
+        stages = self.stages()
+        return {"success": stages["success"], "stages": stages, "target": self.truth.target,
+                "object_poses": {n: self.world.body_pose(b) for n, b in self.truth.object_ids.items()},
+                "T_world_fixture": self.truth.T_world_fixture.copy()}
+
+    def stages(self) -> dict:
+        raise NotImplementedError
+
+
+class ShapeSortEnv(TaskEnv):
+    """Insert the target shape through its hole in the sorter lid."""
+
+    def __init__(self, config: SceneConfig | None = None, gui: bool = False, **overrides):
+        super().__init__(replace(config or SceneConfig(), task="shape_sort"), gui=gui, **overrides)
+
+    def stages(self) -> dict:
+        T = self.object_pose()
+        T_box = self.truth.T_world_fixture
+        local = np.linalg.inv(T_box) @ T
+        sx, sy, _ = SORTER_SIZE
+        inside_xy = abs(local[0, 3]) < sx / 2 and abs(local[1, 3]) < sy / 2
+        lifted = T[2, 3] > get_shape(self.truth.target).height / 2 + 0.03
+        # Through the hole: the whole shape is below the lid's underside, inside the box walls.
+        below_lid = T[2, 3] + get_shape(self.truth.target).height / 2 < self.truth.lid_top_z - LID_THICKNESS + 0.002
+        return {"grasped": bool(lifted and self._in_gripper()), "success": bool(inside_xy and below_lid)}
+
+    def _in_gripper(self) -> bool:
+        body = self.truth.object_ids[self.truth.target]
+        return any(len(p.getContactPoints(self.robot.body, body, linkIndexA=l, physicsClientId=self.world.client)) > 0
+                   for l in self.robot.finger_links)
+
+
+class PickAndPlaceEnv(TaskEnv):
+    """Put the target shape on the red surface and let go."""
+
+    def __init__(self, config: SceneConfig | None = None, gui: bool = False, **overrides):
+        super().__init__(replace(config or SceneConfig(), task="pick_and_place"), gui=gui, **overrides)
+
+    def stages(self) -> dict:
+        T = self.object_pose()
+        local = np.linalg.inv(self.truth.T_world_fixture) @ T
+        sx, sy, _ = SURFACE_SIZE
+        h = get_shape(self.truth.target).height
+        on_surface = (abs(local[0, 3]) < sx / 2 and abs(local[1, 3]) < sy / 2
+                      and abs(T[2, 3] - (self.truth.surface_top_z + h / 2)) < 0.006 and T[2, 2] > 0.95)
+        released = self.robot.gripper_opening() > 0.5 * self.spec_robot.gripper.max_opening
+        lifted = T[2, 3] > h / 2 + 0.03
+        return {"grasped": bool(lifted), "success": bool(on_surface and released)}
+
+
+def make_env(task: str, robot: str = "iiwa", gui: bool = False, **config) -> TaskEnv:
+    cfg = SceneConfig(task=task, robot=robot, **config)
+    return (ShapeSortEnv if task == "shape_sort" else PickAndPlaceEnv)(cfg, gui=gui)
