@@ -47,6 +47,10 @@ class SimRobot:
         for link in self.finger_links:
             p.changeDynamics(self.body, link, lateralFriction=g.finger_friction, spinningFriction=0.003,
                              frictionAnchor=1, physicsClientId=self.client)
+        # One motor drives both fingers of a real parallel gripper: couple them so a held object stays centred.
+        gear = p.createConstraint(self.body, self.finger_links[0], self.body, self.finger_links[1], p.JOINT_GEAR,
+                                  [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+        p.changeConstraint(gear, gearRatio=-1, erp=0.2, maxForce=4 * g.finger_force, physicsClientId=self.client)
         self._gripper_target = g.max_opening / 2
         self.reset(self.spec.home)
 

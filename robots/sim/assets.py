@@ -29,6 +29,12 @@ from robots.errors import CompservoError
 # Bump when the generators change so cached files from older code are not reused.
 _GENERATOR_VERSION = 1
 
+# Contact settings the lid/prism geometry was validated with (tests/sim/test_assets.py). Bullet's default
+# contactBreakingThreshold (2 cm) keeps stale manifold points alive across centimetre-scale slides, which lets a
+# misaligned shape that rests on millimetre-wide rim lips creep into its hole; 1 mm keeps contacts current.
+CONTACT_BREAKING_THRESHOLD = 1e-3
+LATERAL_FRICTION = 0.8  # plastic shape on a painted wooden lid
+
 Hole = tuple[np.ndarray, tuple[float, float], float]
 """A lid hole: (outline (N, 2) in the hole frame, (x, y) of the hole frame on the lid, yaw of the hole frame)."""
 

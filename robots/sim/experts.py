@@ -90,25 +90,31 @@ class ScriptedExpert:
         T_lift = T_grasp.copy()
         T_lift[2, 3] = LIFT_HEIGHT
         yield Waypoint("lift", "skip", tcp_pose=T_lift, linear=True, mask_label=self.fixture_label)
-        # Where must the TCP go so that the object in the hand ends up where it should?
-        T_tcp = env.robot.tcp_pose()
-        T_tcp_obj = np.linalg.inv(T_tcp) @ env.object_pose()
-        T_goal_obj = self._object_goal(spec, T_tcp @ T_tcp_obj)
-        # Keep roll/pitch of the tool: correct the hand-held offset in position and yaw only.
-        d_yaw = yaw_of(T_goal_obj) - yaw_of(T_tcp @ T_tcp_obj)
-        ins_yaw = tcp_yaw(T_tcp) + _wrap(d_yaw)
-        T_ins = tool_down([0, 0, 0], ins_yaw)
-        offset = (T_ins[:3, :3] @ np.linalg.inv(T_tcp[:3, :3]) @ (T_tcp_obj[:3, 3]))
-        T_ins[:3, 3] = T_goal_obj[:3, 3] - offset
-        T_over = T_ins.copy()
+        T_over = self._release_pose(spec)
         T_over[2, 3] += OVER_TARGET_CLEARANCE
         yield Waypoint("over_target", "servo", tcp_pose=T_over, mask_label=self.fixture_label)
+        # Measure the object in the hand again: it may have shifted while the arm turned.
+        T_ins = self._release_pose(spec)
         finish = "insert" if env.config.task == "shape_sort" else "place"
         yield Waypoint(finish, "servo", tcp_pose=T_ins, linear=True, mask_label=self.fixture_label)
         yield Waypoint("gripper_open", "skip", gripper_action="open", mask_label=self.fixture_label)
         T_ret = T_ins.copy()
         T_ret[2, 3] += RETREAT
         yield Waypoint("retreat", "skip", tcp_pose=T_ret, linear=True, mask_label=self.fixture_label)
+
+    def _release_pose(self, spec) -> np.ndarray:
+        """TCP pose that puts the object, as it sits in the hand now, at its release pose.
+
+        Roll and pitch of the tool stay pointing down; the hand-held offset is corrected in position and yaw.
+        """
+        env = self.env
+        T_tcp = env.robot.tcp_pose()
+        T_obj = env.object_pose()
+        T_tcp_obj = np.linalg.inv(T_tcp) @ T_obj
+        T_goal_obj = self._object_goal(spec, T_obj)
+        T = tool_down([0, 0, 0], tcp_yaw(T_tcp) + _wrap(yaw_of(T_goal_obj) - yaw_of(T_obj)))
+        T[:3, 3] = T_goal_obj[:3, 3] - T[:3, :3] @ T_tcp_obj[:3, 3]
+        return T
 
     @property
     def fixture_label(self) -> str:
