@@ -335,6 +335,64 @@ def place_hole(outline: np.ndarray, xy: Sequence[float], yaw: float) -> np.ndarr
     return np.asarray(outline, dtype=np.float64) @ _rot2(yaw).T + np.asarray(xy, dtype=np.float64)
 
 
+def _delaunay_flips(pts: np.ndarray, tris: np.ndarray, fixed: set[tuple[int, int]]) -> np.ndarray:
+    """Lawson edge flips until every free edge is locally Delaunay (a constrained Delaunay triangulation).
+
+    earcut optimises speed, not shape: next to a rim corner it emits needles a micrometre thin, which give
+    Bullet's trimesh contacts unreliable normals. Flipping keeps the vertices and the boundary edges ``fixed``
+    and maximises the smallest angle. ``tris`` must be CCW.
+    """
+    tris = [list(map(int, t)) for t in tris]
+    edge_tris: dict[tuple[int, int], list[int]] = {}
+    for k, t in enumerate(tris):
+        for m in range(3):
+            i, j = t[m], t[(m + 1) % 3]
+            edge_tris.setdefault((min(i, j), max(i, j)), []).append(k)
+    scale4 = float(np.ptp(pts, axis=0).max()) ** 4
+
+    def opposite(t: list[int], i: int, j: int) -> int:
+        return next(v for v in t if v != i and v != j)
+
+    def ccw(i: int, j: int, k: int) -> float:
+        (ax, ay), (bx, by), (cx, cy) = pts[i], pts[j], pts[k]
+        return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+    def in_circle(i: int, j: int, k: int, q: int) -> float:
+        rows = pts[[i, j, k]] - pts[q]
+        return float(np.linalg.det(np.column_stack([rows, np.sum(rows**2, axis=1)])))
+
+    stack = [e for e, ts in edge_tris.items() if len(ts) == 2 and e not in fixed]
+    guard = 50 * len(tris) + 100
+    while stack and guard > 0:
+        guard -= 1
+        e = stack.pop()
+        ts = edge_tris.get(e)
+        if ts is None or len(ts) != 2 or e in fixed:
+            continue
+        t1, t2 = ts
+        i, j = e
+        c, d = opposite(tris[t1], i, j), opposite(tris[t2], i, j)
+        # Orient so that (a, b, c) is CCW; d is then on the other side of a-b.
+        a, b = (i, j) if ccw(i, j, c) > 0 else (j, i)
+        # A relative threshold stops flip-flopping on (near-)cocircular points such as polygonised arcs.
+        if in_circle(a, b, c, d) <= 1e-9 * scale4:
+            continue
+        if ccw(a, d, c) <= 0 or ccw(d, b, c) <= 0:
+            continue  # the quad is not strictly convex: this flip would fold a triangle
+        tris[t1], tris[t2] = [a, d, c], [d, b, c]
+        del edge_tris[e]
+        edge_tris[(min(c, d), max(c, d))] = [t1, t2]
+        # Edge b-c moved from t1 to t2 and a-d from t2 to t1.
+        for (u, v), old, new in (((b, c), t1, t2), ((a, d), t2, t1)):
+            lst = edge_tris[(min(u, v), max(u, v))]
+            lst[lst.index(old)] = new
+        for u, v in ((a, d), (d, b), (b, c), (c, a)):
+            key = (min(u, v), max(u, v))
+            if key not in fixed:
+                stack.append(key)
+    return np.asarray(tris, dtype=np.int64)
+
+
 def lid_mesh(width: float, depth: float, thickness: float, holes: Iterable[Hole],
              min_wall: float = 1e-3) -> Mesh:
     """Rectangular slab (x in ±width/2, y in ±depth/2, z in ±thickness/2) with vertical through-holes.
@@ -368,11 +426,20 @@ def lid_mesh(width: float, depth: float, thickness: float, holes: Iterable[Hole]
     a, b_, c = pts2[tris[:, 0]], pts2[tris[:, 1]], pts2[tris[:, 2]]
     area2 = (b_[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b_[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
     tris[area2 < 0] = tris[area2 < 0][:, ::-1]
+    starts = np.concatenate([[0], ring_ends[:-1]]).astype(np.int64)
+    boundary = {
+        (min(i, j), max(i, j))
+        for s0, s1 in zip(starts, ring_ends.astype(np.int64))
+        for i, j in zip(range(s0, s1), [*range(s0 + 1, s1), s0])
+    }
+    tris = _delaunay_flips(pts2, tris, boundary)
+    a, b_, c = pts2[tris[:, 0]], pts2[tris[:, 1]], pts2[tris[:, 2]]
+    area2 = (b_[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b_[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
     # A collinear vertex that earcut skipped would leave a T-junction with the walls; catch it here, not in physics.
-    if len(np.unique(tris)) != len(pts2) or np.min(np.abs(area2)) <= 1e-14:
+    if len(np.unique(tris)) != len(pts2) or np.min(area2) <= 1e-14:
         raise RuntimeError("lid_mesh: earcut produced an incomplete or degenerate triangulation")
     expected = width * depth - sum(polygon_area(r) for r in rings)
-    if abs(0.5 * np.sum(np.abs(area2)) - expected) > 1e-9 * max(1.0, expected):
+    if abs(0.5 * np.sum(area2) - expected) > 1e-9 * max(1.0, expected):
         raise RuntimeError("lid_mesh: earcut triangulation area does not match the slab area")
 
     scale = max(width, depth)

@@ -21,6 +21,7 @@ OVER_TARGET_CLEARANCE = 0.14
 INSERT_DEPTH = 0.006      # shape bottom below the lid top at release
 PLACE_GAP = 0.008         # shape bottom above the surface at release
 RETREAT = 0.08
+SETTLE_AFTER_RELEASE = 120   # physics ticks
 
 
 @dataclass
@@ -135,10 +136,13 @@ class ScriptedExpert:
         return yaw_pose([T_s[0, 3], T_s[1, 3], z], yaw_of(T_world_obj_now))
 
 
-def run_expert(env: TaskEnv, on_waypoint: Callable[[Waypoint, dict], None] | None = None) -> dict:
+def run_expert(env: TaskEnv, on_waypoint: Callable[[Waypoint, dict], None] | None = None,
+               before_waypoint: Callable[[Waypoint], None] | None = None) -> dict:
     """Execute the expert's waypoints; returns the final info (with 'success', 'stages', 'failed_at')."""
     info = {"success": False, "failed_at": None}
     for wp in ScriptedExpert(env).waypoints():
+        if before_waypoint is not None:
+            before_waypoint(wp)
         if wp.tcp_pose is None and wp.gripper_action == "none":
             info = env._info()
             info["moved"] = True
@@ -149,7 +153,7 @@ def run_expert(env: TaskEnv, on_waypoint: Callable[[Waypoint, dict], None] | Non
             return info
         if on_waypoint is not None:
             on_waypoint(wp, info)
-    env.world.step(120)     # let a released object come to rest before judging
+    env.world.step(SETTLE_AFTER_RELEASE)     # let a released object come to rest before judging
     final = env._info()
     final["failed_at"] = None if final["success"] else "final_check"
     return final

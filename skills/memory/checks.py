@@ -54,8 +54,10 @@ def check_demo(demo: Demonstration, where: str) -> None:
     for i, kf in enumerate(demo.keyframes):
         if problem := _pose_problem(kf.rel_motion):
             fail(f"keyframes/{i}/rel_motion", problem)
-        if not kf.mask.any():
-            fail(f"keyframes/{i}/mask", "is empty (all False)")
+        # A servo keyframe is aligned on its mask; a skip keyframe is dead-reckoned, and its mask may be
+        # empty because the object it moves relative to can be out of view (e.g. while the hand lifts).
+        if kf.kind == "servo" and not kf.mask.any():
+            fail(f"keyframes/{i}/mask", "is empty (all False) on a servo keyframe")
     first = demo.keyframes[0].rel_motion
     if np.abs(first - np.eye(4)).max() > ROTATION_TOL:
         fail("keyframes/0/rel_motion", "must be the identity (the first keyframe has no predecessor)")

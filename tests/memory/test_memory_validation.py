@@ -75,7 +75,7 @@ def test_wrong_schema_version(path):
 
 def test_empty_mask(path):
     _edit(path, lambda f: f["keyframes/2/mask"].__setitem__(Ellipsis, 0))
-    assert _fails(path) == f"{path}: field keyframes/2/mask is empty (all False)"
+    assert _fails(path) == f"{path}: field keyframes/2/mask is empty (all False) on a servo keyframe"
 
 
 def test_nan_in_poses(path):

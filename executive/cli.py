@@ -1,0 +1,224 @@
+"""The `compservo` command line. Each verb has --help; --json prints one JSON object as the last stdout line.
+
+Exit status: 0 when the command did its job, 2 for a user error (one line on stderr), 1 for an internal error.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+from robots.errors import CompservoError
+from robots.paths import home_dir
+
+TASKS = ("shape_sort", "pick_and_place")
+ROBOTS = ("iiwa", "ur3")
+
+
+def default_bank_dir(task: str, robot: str) -> Path:
+    return home_dir() / "banks" / f"{task}_{robot}"
+
+
+def _emit(args, payload: dict, lines: list[str]) -> None:
+    if args.json:
+        print(json.dumps(payload, default=_jsonable))
+    else:
+        print("\n".join(lines))
+
+
+def _jsonable(o):
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _progress(total: int, desc: str):
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit="demo", file=sys.stderr, disable=None)
+
+
+def _scene_kwargs(args) -> dict:
+    from robots.sim.scenes import SceneConfig
+    kw = {"yaw_range": SceneConfig.named_yaw_range(args.yaw_range)}
+    if args.target:
+        kw["target_object"] = args.target
+    return kw
+
+
+# --- verbs ----------------------------------------------------------------------------------------------------
+def cmd_record(args) -> int:
+    from executive.recording import record_bank
+    from robots.sim.scenes import make_env
+    from skills.memory import Bank
+
+    out = Path(args.out) if args.out else default_bank_dir(args.task, args.robot)
+    bank = Bank(out)
+    if len(bank) and not args.append:
+        raise CompservoError(f"bank {out} already holds {len(bank)} demos; pass --append to add more "
+                             f"or choose another --out")
+    env = make_env(args.task, args.robot, **_scene_kwargs(args))
+    try:
+        with _progress(args.demos, f"record {args.task}/{args.robot}") as bar:
+            res = record_bank(env, bank, args.demos, args.seed, frame_images=args.frame_images, progress=bar)
+    finally:
+        env.close()
+    summary = bank.summary()
+    payload = {"bank": str(out), "recorded": res.recorded, "attempted": res.attempted,
+               "bytes_per_demo": res.bytes_per_demo, "seconds_per_demo": round(res.seconds_per_demo, 3),
+               "summary": summary}
+    lines = [f"recorded {res.recorded} of {res.attempted} expert runs into {out} "
+             f"({res.bytes_per_demo / 1e6:.2f} MB and {res.seconds_per_demo:.2f} s per demo)"]
+    lines += _summary_lines(summary)
+    _emit(args, payload, lines)
+    if res.recorded < args.demos:
+        print(f"warning: only {res.recorded} of {args.demos} demos recorded (the expert failed too often)",
+              file=sys.stderr)
+    return 0
+
+
+def _summary_lines(s: dict) -> list[str]:
+    kf = s["keyframes_per_demo"]
+    parts = s["parts_per_partition"]
+    lines = [f"bank {s['folder']}: {s['demos']} demos, robot {', '.join(s['robots'])}, task {', '.join(s['tasks'])}, "
+             f"target {', '.join(s['target_objects'])}",
+             f"  keyframes per demo: min {kf['min']}, median {kf['median']}, max {kf['max']}",
+             f"  parts: 1-P {parts[1]}, 2-P {parts[2]}, 3-P {parts[3]}",
+             f"  size: {s['bytes_total'] / 1e6:.2f} MB in all, median {s['bytes_per_demo_median'] / 1e6:.2f} MB per demo"]
+    if "attempted" in s:
+        lines.append(f"  expert runs: {s.get('recorded', s['demos'])} recorded of {s['attempted']} attempted")
+    for demo_id, msg in s.get("unreadable", {}).items():
+        lines.append(f"  unreadable {demo_id}: {msg}")
+    return lines
+
+
+def cmd_bank_info(args) -> int:
+    from skills.memory import Bank
+    summary = Bank.open(args.dir).summary()
+    _emit(args, summary, _summary_lines(summary))
+    return 0
+
+
+def cmd_bank_validate(args) -> int:
+    from skills.memory import Bank
+    results = Bank.open(args.dir).validate()
+    bad = [(i, m) for i, ok, m in results if not ok]
+    payload = {"bank": args.dir, "demos": len(results), "valid": len(results) - len(bad),
+               "errors": {i: m for i, m in bad}}
+    lines = [f"{args.dir}: {len(results) - len(bad)} of {len(results)} demos valid"] + [f"  {m}" for _, m in bad]
+    _emit(args, payload, lines)
+    if bad:
+        raise CompservoError(f"bank {args.dir} has {len(bad)} invalid demo file(s); first: {bad[0][1]}")
+    return 0
+
+
+def cmd_expert(args) -> int:
+    import numpy as np
+
+    from robots.sim.experts import run_expert
+    from robots.sim.scenes import make_env
+
+    env = make_env(args.task, args.robot, **_scene_kwargs(args))
+    failures, t0 = [], time.perf_counter()
+    try:
+        with _progress(args.episodes, f"expert {args.task}/{args.robot}") as bar:
+            for seed in range(args.seed, args.seed + args.episodes):
+                env.reset(seed=seed)
+                info = run_expert(env)
+                if not info["success"]:
+                    failures.append({"seed": seed, "failed_at": info["failed_at"], "stages": info["stages"]})
+                bar.update(1)
+    finally:
+        env.close()
+    rate = 1.0 - len(failures) / args.episodes
+    sec = (time.perf_counter() - t0) / args.episodes
+    payload = {"task": args.task, "robot": args.robot, "episodes": args.episodes, "seed": args.seed,
+               "yaw_range": args.yaw_range, "success_rate": rate, "seconds_per_episode": round(sec, 3),
+               "failures": failures}
+    lines = [f"expert {args.task}/{args.robot}: success {rate:.0%} over {args.episodes} seeds from {args.seed} "
+             f"({args.yaw_range} yaw range), {sec:.2f} s per episode"]
+    lines += [f"  seed {f['seed']}: failed at {f['failed_at']}" for f in failures]
+    _emit(args, payload, lines)
+    del np
+    return 0
+
+
+# --- parser -----------------------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="compservo", description=__doc__.splitlines()[0])
+    ap.add_argument("-v", "--verbose", action="store_true", help="log progress details to stderr")
+    sub = ap.add_subparsers(dest="verb", required=True, metavar="VERB")
+
+    def common(p, json_help="print one JSON object as the last line of stdout"):
+        p.add_argument("--json", action="store_true", help=json_help)
+
+    def scene(p):
+        p.add_argument("task", help=f"task scene: {' or '.join(TASKS)}")
+        p.add_argument("--robot", default="iiwa", help=f"robot: {' or '.join(ROBOTS)} (default: iiwa)")
+        p.add_argument("--seed", type=int, default=0, help="first scene seed (default: 0)")
+        p.add_argument("--yaw-range", default="hard", choices=("easy", "hard"),
+                       help="object yaw range: easy = +-pi/6, hard = +-pi/2 (default: hard)")
+        p.add_argument("--target", default=None, help="target shape: trapeze, oval, semicircle or random "
+                                                      "(default: trapeze)")
+
+    p = sub.add_parser("record", help="record scripted-expert demonstrations into a bank",
+                       description="Run the scripted expert on seeds SEED, SEED+1, ... and store every successful "
+                                   "run as one HDF5 demo file; failed runs are counted, not stored.")
+    scene(p)
+    p.add_argument("--demos", type=int, default=10, help="successful demos to record (default: 10)")
+    p.add_argument("--out", default=None, help="bank folder (default: $COMPSERVO_HOME/banks/TASK_ROBOT)")
+    p.add_argument("--append", action="store_true", help="add to an existing bank")
+    p.add_argument("--frame-images", action="store_true", help="store RGB-D + mask at every frame, not only at "
+                                                                "keyframes (about 7 MB per demo)")
+    common(p)
+    p.set_defaults(func=cmd_record)
+
+    p = sub.add_parser("bank", help="inspect or validate a demonstration bank")
+    bsub = p.add_subparsers(dest="bank_verb", required=True, metavar="ACTION")
+    q = bsub.add_parser("info", help="demos, robot, task, parts per partition, keyframes, size")
+    q.add_argument("dir", help="bank folder")
+    common(q)
+    q.set_defaults(func=cmd_bank_info)
+    q = bsub.add_parser("validate", help="check every demo file (schema, shapes, dtypes, finite values, masks)")
+    q.add_argument("dir", help="bank folder")
+    common(q)
+    q.set_defaults(func=cmd_bank_validate)
+
+    p = sub.add_parser("expert", help="evaluate the scripted expert's success rate",
+                       description="Run the scripted expert on EPISODES seeds and report its success rate.")
+    scene(p)
+    p.add_argument("--episodes", type=int, default=50, help="number of seeds (default: 50)")
+    common(p)
+    p.set_defaults(func=cmd_expert)
+    return ap
+
+
+def _check_counts(args) -> None:
+    for name in ("demos", "episodes"):
+        v = getattr(args, name, None)
+        if v is not None and v < 1:
+            raise CompservoError(f"--{name} must be at least 1, got {v}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        _check_counts(args)
+        return args.func(args)
+    except CompservoError as e:
+        print(f"compservo: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("compservo: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
