@@ -58,6 +58,13 @@ def cmd_record(args) -> int:
 
     out = Path(args.out) if args.out else default_bank_dir(args.task, args.robot)
     bank = Bank(out)
+    if not args.out and not args.append and len(bank) >= args.demos:
+        # The default bank is recorded on first use only; later runs just report it.
+        summary = bank.summary()
+        _emit(args, {"bank": str(out), "recorded": 0, "attempted": 0, "summary": summary},
+              [f"default bank {out} already holds {len(bank)} demos (pass --append to add more)"]
+              + _summary_lines(summary))
+        return 0
     if len(bank) and not args.append:
         raise CompservoError(f"bank {out} already holds {len(bank)} demos; pass --append to add more "
                              f"or choose another --out")
