@@ -29,9 +29,9 @@ from robots.errors import CompservoError
 # Bump when the generators change so cached files from older code are not reused.
 _GENERATOR_VERSION = 1
 
-# Contact settings the lid/prism geometry was validated with (tests/sim/test_assets.py). Bullet's default
-# contactBreakingThreshold (2 cm) keeps stale manifold points alive across centimetre-scale slides, which lets a
-# misaligned shape that rests on millimetre-wide rim lips creep into its hole; 1 mm keeps contacts current.
+# Contact settings the lid/prism geometry was validated with (tests/sim/test_assets.py). A shape turned 20° over
+# its hole rests on rim lips only 1-3 mm wide; with Bullet's default contactBreakingThreshold (2 cm) stale manifold
+# points linger and, together with the 4-point manifold, let it creep or tip into the hole.
 CONTACT_BREAKING_THRESHOLD = 1e-3
 LATERAL_FRICTION = 0.8  # plastic shape on a painted wooden lid
 
@@ -336,11 +336,12 @@ def place_hole(outline: np.ndarray, xy: Sequence[float], yaw: float) -> np.ndarr
 
 
 def _delaunay_flips(pts: np.ndarray, tris: np.ndarray, fixed: set[tuple[int, int]]) -> np.ndarray:
-    """Lawson edge flips until every free edge is locally Delaunay (a constrained Delaunay triangulation).
+    """Lawson edge flips until every free edge is locally Delaunay (≈ the constrained Delaunay triangulation).
 
-    earcut optimises speed, not shape: next to a rim corner it emits needles a micrometre thin, which give
-    Bullet's trimesh contacts unreliable normals. Flipping keeps the vertices and the boundary edges ``fixed``
-    and maximises the smallest angle. ``tris`` must be CCW.
+    earcut optimises speed, not shape: next to a rim corner it emits needles about a micrometre thin, which are
+    near-degenerate for a collision trimesh. Flipping keeps the vertices and the ``fixed`` boundary edges and
+    maximises the smallest angle (the thinnest triangle of the three-hole test lid goes from 1 µm to 0.15 mm).
+    ``tris`` must be CCW.
     """
     tris = [list(map(int, t)) for t in tris]
     edge_tris: dict[tuple[int, int], list[int]] = {}
@@ -397,8 +398,9 @@ def lid_mesh(width: float, depth: float, thickness: float, holes: Iterable[Hole]
              min_wall: float = 1e-3) -> Mesh:
     """Rectangular slab (x in ±width/2, y in ±depth/2, z in ±thickness/2) with vertical through-holes.
 
-    Caps are triangulated with earcut, walls face out of the material (outward on the rim, into each hole).
-    Holes must be convex, lie at least ``min_wall`` inside the rim and not touch each other.
+    Caps are triangulated with earcut and refined by Delaunay edge flips; walls face out of the material (outward
+    on the rim, into each hole). Holes must be convex, lie at least ``min_wall`` inside the rim and not touch
+    each other. Cap UVs are planar over the slab's larger side; wall UVs run along each boundary.
     """
     if not (width > 0 and depth > 0 and thickness > 0):
         raise CompservoError(f"lid_mesh: width, depth, thickness must be positive, got {width}, {depth}, {thickness}")
