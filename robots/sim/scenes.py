@@ -16,7 +16,7 @@ from robots.config import load_robot_spec
 from robots.errors import CompservoError
 from robots.paths import cache_dir
 from robots.sim.arm import SimRobot
-from robots.sim.assets import SHAPES, ensure_lid_obj, ensure_shape_obj, ensure_texture_png, get_shape
+from robots.sim.assets import LATERAL_FRICTION, SHAPES, ensure_lid_obj, ensure_shape_obj, ensure_texture_png, get_shape
 from robots.sim.world import SimWorld
 
 TASKS = ("shape_sort", "pick_and_place")
@@ -41,7 +41,9 @@ class SceneConfig:
     position_range: float = 0.05                 # object position drawn from +-range per axis
     fixture_position_jitter: float = 0.01        # sorter / surface position +-jitter per axis
     fixture_yaw_jitter: float = np.deg2rad(5.0)
-    hole_clearance: float = 0.002                # per side: 4 mm in total
+    # Geometric gap per side between a shape's mesh and its hole. PyBullet pads a convex hull by a 1 mm collision
+    # margin (the lid trimesh has none), so 3 mm per side is 2 mm per side, 4 mm in total, of real clearance.
+    hole_clearance: float = 0.003
     min_object_distance: float = 0.085           # between object centres in the multi-object variant
 
     def __post_init__(self):
@@ -124,7 +126,7 @@ class TaskEnv(gym.Env):
     def _build_table(self, rng) -> None:
         # A large texture so the table keeps millimetre-scale detail across its 1.2 m (flow needs texture).
         tex = self.world.load_texture(ensure_texture_png(self._assets, int(rng.integers(8)), (150, 120, 90), "speckle",
-                                                         size=1024))
+                                                         size=2048))
         self.world.table_id = self.world.add_box([0.6, 0.6, 0.02], [0.35, 0.0, -0.02], texture=tex, friction=0.8)
 
     def _add_shape(self, name: str, xy, yaw: float, tex_seed: int) -> int:
@@ -136,7 +138,7 @@ class TaskEnv(gym.Env):
                                  baseOrientation=p.getQuaternionFromEuler([0, 0, yaw]), physicsClientId=c)
         tex = self.world.load_texture(ensure_texture_png(self._assets, tex_seed, SHAPE_COLOURS[name], "speckle"))
         p.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
-        p.changeDynamics(body, -1, lateralFriction=1.0, spinningFriction=0.002, rollingFriction=0.0001,
+        p.changeDynamics(body, -1, lateralFriction=LATERAL_FRICTION, spinningFriction=0.002, rollingFriction=0.0001,
                          physicsClientId=c)
         return body
 
@@ -164,6 +166,7 @@ class TaskEnv(gym.Env):
                                 physicsClientId=c)
         tex = self.world.load_texture(ensure_texture_png(self._assets, int(rng.integers(8)), (200, 70, 40), "checker_noise"))
         p.changeVisualShape(lid, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+        p.changeDynamics(lid, -1, lateralFriction=LATERAL_FRICTION, physicsClientId=c)
         # Walls (four boxes) below the lid, one static compound body.
         wall_h = sz - LID_THICKNESS
         t = SORTER_WALL

@@ -6,6 +6,8 @@ from collections.abc import Callable
 import numpy as np
 import pybullet as p
 
+from robots.sim.assets import CONTACT_BREAKING_THRESHOLD
+
 PHYSICS_HZ = 240
 
 
@@ -15,7 +17,10 @@ class SimWorld:
         p.resetSimulation(physicsClientId=self.client)
         p.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=self.client)
         p.setGravity(0, 0, -9.81, physicsClientId=self.client)
-        p.setPhysicsEngineParameter(numSolverIterations=80, physicsClientId=self.client)
+        # A 1 mm contact-breaking threshold (Bullet's default is 2 cm) keeps a shape resting on a narrow lid
+        # rim from creeping into its hole; see tests/sim/test_assets.py.
+        p.setPhysicsEngineParameter(numSolverIterations=80, contactBreakingThreshold=CONTACT_BREAKING_THRESHOLD,
+                                    physicsClientId=self.client)
         self.dt = 1.0 / PHYSICS_HZ
         self.ticks = 0
         self._tick_listeners: list[Callable[[int], None]] = []
