@@ -56,12 +56,13 @@ class GripperSpec:
 
 @dataclass(frozen=True)
 class RobotSpec:
+    """One robot. Its base frame is the world frame: scenes are laid out relative to the robot."""
+
     name: str
     model_source: str
     urdf: str
     flange_link: str
     flange_offset: np.ndarray
-    base_position: np.ndarray
     joint_names: tuple[str, ...]
     lower: np.ndarray
     upper: np.ndarray
@@ -124,7 +125,7 @@ def load_robot_spec(name: str) -> RobotSpec:
         return RobotSpec(
             name=d["name"], model_source=d["model"]["source"], urdf=d["model"]["urdf"],
             flange_link=d["model"]["flange_link"], flange_offset=arr(d["model"]["flange_offset"]),
-            base_position=arr(d["model"]["base_position"]), joint_names=tuple(j["names"]),
+            joint_names=tuple(j["names"]),
             lower=arr(j["lower"]), upper=arr(j["upper"]), max_velocity=arr(j["max_velocity"]),
             max_acceleration=arr(j["max_acceleration"]), max_jerk=arr(j["max_jerk"]),
             max_effort=arr(j["max_effort"]), home=arr(j["home"]),

@@ -41,8 +41,16 @@ class Kinematics:
     def dof(self) -> int:
         return self.model.nq
 
+    def frame_id(self, frame: str | int) -> int:
+        if isinstance(frame, int):
+            return frame
+        if not self.model.existFrame(frame):
+            names = sorted({f.name for f in self.model.frames})
+            raise CompservoError(f"robot {self.spec.name} has no frame '{frame}'; frames: {', '.join(names)}")
+        return self.model.getFrameId(frame)
+
     def frame_pose(self, q: np.ndarray, frame: str | int = TCP_LINK) -> np.ndarray:
-        fid = self.model.getFrameId(frame) if isinstance(frame, str) else frame
+        fid = self.frame_id(frame)
         pin.framesForwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
         return self.data.oMf[fid].homogeneous.copy()
 
@@ -52,7 +60,7 @@ class Kinematics:
 
     def jacobian(self, q: np.ndarray, frame: str | int = TCP_LINK,
                  reference: pin.ReferenceFrame = pin.LOCAL) -> np.ndarray:
-        fid = self.model.getFrameId(frame) if isinstance(frame, str) else frame
+        fid = self.frame_id(frame)
         q = np.asarray(q, dtype=float)
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
@@ -73,7 +81,7 @@ class Kinematics:
             oMf = self.data.oMf[self.tcp_id]
             err = pin.log6(oMf.actInv(oMgoal)).vector    # goal seen from the current TCP, local frame
             if np.linalg.norm(err[:3]) < tol_pos and np.linalg.norm(err[3:]) < tol_rot:
-                return IKResult(q, True, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:])), it)
+                return IKResult(q, True, *self._errors(oMf, oMgoal), it)
             pin.computeJointJacobians(self.model, self.data, q)
             J = pin.getFrameJacobian(self.model, self.data, self.tcp_id, pin.LOCAL)
             J = pin.Jlog6(oMf.actInv(oMgoal)) @ J
@@ -87,4 +95,11 @@ class Kinematics:
             if norm > max_step:
                 dq *= max_step / norm
             q = np.clip(pin.integrate(self.model, q, dq), self.lower, self.upper)
-        return IKResult(q, False, float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:])), max_iterations)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return IKResult(q, False, *self._errors(self.data.oMf[self.tcp_id], oMgoal), max_iterations)
+
+    @staticmethod
+    def _errors(oMf: pin.SE3, oMgoal: pin.SE3) -> tuple[float, float]:
+        """Euclidean TCP distance (m) and rotation angle (rad) between the reached and the goal pose."""
+        dist = float(np.linalg.norm(oMf.translation - oMgoal.translation))
+        return dist, float(np.linalg.norm(pin.log3(oMf.rotation.T @ oMgoal.rotation)))

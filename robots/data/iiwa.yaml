@@ -6,7 +6,6 @@ model:
   flange_link: lbr_iiwa_link_7
   # Media flange face in the link-7 frame (the URDF's link 7 origin sits 45 mm behind it).
   flange_offset: [0.0, 0.0, 0.045]
-  base_position: [0.0, 0.0, 0.0]
 joints:
   names: [lbr_iiwa_joint_1, lbr_iiwa_joint_2, lbr_iiwa_joint_3, lbr_iiwa_joint_4,
           lbr_iiwa_joint_5, lbr_iiwa_joint_6, lbr_iiwa_joint_7]

@@ -5,7 +5,6 @@ model:
   urdf: robots/ur_description/urdf/ur3_robot.urdf
   flange_link: tool0
   flange_offset: [0.0, 0.0, 0.0]
-  base_position: [0.0, 0.0, 0.0]
 joints:
   names: [shoulder_pan_joint, shoulder_lift_joint, elbow_joint, wrist_1_joint, wrist_2_joint, wrist_3_joint]
   # UR3 data sheet: +-360 deg on every joint; the elbow is limited to +-180 deg to avoid self-collision.

@@ -30,7 +30,7 @@ class SimRobot:
         self.name = self.spec.name
         self.world, self.client = world, world.client
         self.kin = Kinematics(self.spec)
-        self.body = p.loadURDF(str(composed_urdf(self.spec)), basePosition=self.spec.base_position.tolist(),
+        self.body = p.loadURDF(str(composed_urdf(self.spec)), basePosition=[0, 0, 0],
                                useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client)
         names = {p.getJointInfo(self.body, i, physicsClientId=self.client)[1].decode(): i
                  for i in range(p.getNumJoints(self.body, physicsClientId=self.client))}

@@ -248,7 +248,7 @@ class TaskEnv(gym.Env):
     # --- observation and truth -----------------------------------------------------------------------------------
     def _obs(self) -> dict:
         o = self.robot.observe()
-        return {"rgb": o.rgb, "depth": o.depth, "tcp_pose": o.T_world_tcp, "gripper_opening": o.gripper_opening,
+        return {"rgb": o.rgb, "depth": o.depth, "tcp_pose": o.T_world_tcp, "gripper_opening": np.float64(o.gripper_opening),
                 "joint_positions": o.joint_positions}
 
     def object_pose(self, name: str | None = None) -> np.ndarray:

@@ -237,3 +237,13 @@ def test_local_jacobian_matches_finite_differences(kin, frame):
 def test_jacobian_default_frame_is_tcp(kin):
     q = kin.spec.home
     np.testing.assert_array_equal(kin.jacobian(q), kin.jacobian(q, TCP_LINK, pin.LOCAL))
+
+
+def test_unknown_frame_is_a_named_user_error():
+    from robots.config import load_robot_spec
+    from robots.errors import CompservoError
+    from robots.kinematics import Kinematics
+
+    spec = load_robot_spec("iiwa")
+    with pytest.raises(CompservoError, match="no frame 'wrist_cam'"):
+        Kinematics(spec).frame_pose(spec.home, "wrist_cam")
