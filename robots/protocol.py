@@ -42,6 +42,9 @@ class Robot(Protocol):
     def observe(self) -> Observation:
         """Current camera frame and proprioception."""
 
+    def tcp_pose(self) -> np.ndarray:
+        """T_world_tcp from proprioception alone (no camera frame)."""
+
     def move_to(self, T_world_tcp: np.ndarray) -> bool:
         """Jerk-limited joint motion to an absolute TCP goal; False (no motion) if the goal is unreachable."""
 
