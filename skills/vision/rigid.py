@@ -224,3 +224,97 @@ def ransac_rigid(A: np.ndarray, B: np.ndarray, *, threshold: float = 0.002, conf
     if n_in < sample_size:
         return _failed(f"only {n_in} inliers within {threshold * 1000:.1f} mm", n, n_in, rmse, iters, inliers_all)
     return RigidFit(T, True, "", n, n_in, ratio, rmse, iters, inliers_all)
+
+
+def _yaw_fit(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[float, np.ndarray]:
+    """Least-squares yaw θ and translation t with b ≈ Rz(θ) a + t, over rows weighted by 0/1 ``w``."""
+    m = w.sum()
+    ca, cb = (w @ a) / m, (w @ b) / m
+    ac, bc = a - ca, b - cb
+    s = w @ (ac[:, 0] * bc[:, 1] - ac[:, 1] * bc[:, 0])
+    c = w @ (ac[:, 0] * bc[:, 0] + ac[:, 1] * bc[:, 1])
+    th = float(np.arctan2(s, c))
+    R = _rz(th)
+    return th, cb - R @ ca
+
+
+def _rz(th: float) -> np.ndarray:
+    c, s = np.cos(th), np.sin(th)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def ransac_yaw(A: np.ndarray, B: np.ndarray, *, threshold: float = 0.002, confidence: float = 0.99,
+               outlier_ratio: float = 0.5, sample_size: int = 2, max_iterations: int = 500, min_points: int = 32,
+               min_inlier_ratio: float = 0.3, seed: int | np.random.Generator = 0) -> RigidFit:
+    """Robust 4-DoF fit B ≈ Rz(θ)·A + t (yaw about z and a translation) for gravity-aligned point sets.
+
+    The servo's yaw-only mode keeps the tool pointing down, so only x, y, z and yaw are estimated: with two
+    fewer unknowns a minimal sample is two points, and tilt noise cannot leak into the translation.
+    Same gates and failure semantics as `ransac_rigid`.
+    """
+    A, B = _as_points(A, "A"), _as_points(B, "B")
+    if A.shape != B.shape:
+        raise CompservoError(f"ransac_yaw: A has {A.shape[0]} points but B has {B.shape[0]}")
+    if not threshold > 0:
+        raise CompservoError(f"ransac_yaw: threshold must be > 0 metres, got {threshold}")
+    if sample_size < 2:
+        raise CompservoError(f"ransac_yaw: sample_size must be >= 2, got {sample_size}")
+    n_all = A.shape[0]
+    inliers_all = np.zeros(n_all, dtype=bool)
+    idx_finite = np.flatnonzero(np.isfinite(A).all(axis=1) & np.isfinite(B).all(axis=1))
+    n = idx_finite.size
+    if n < max(min_points, sample_size):
+        return _failed(f"only {n} valid correspondences, need at least {max(min_points, sample_size)}",
+                       n, 0, float("nan"), 0, inliers_all)
+    a, b = A[idx_finite], B[idx_finite]
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    iters = min(max_iterations, ransac_iterations(confidence, outlier_ratio, sample_size))
+    idx = _sample_indices(rng, n, iters, sample_size)
+
+    # Minimal fits for all hypotheses at once (closed-form 2D Procrustes on x, y; mean offset in z).
+    sa, sb = a[idx], b[idx]                                   # (h, k, 3)
+    ca, cb = sa.mean(axis=1), sb.mean(axis=1)
+    ac, bc = sa - ca[:, None], sb - cb[:, None]
+    s = np.einsum("hk,hk->h", ac[..., 0], bc[..., 1]) - np.einsum("hk,hk->h", ac[..., 1], bc[..., 0])
+    c = np.einsum("hk,hk->h", ac[..., 0], bc[..., 0]) + np.einsum("hk,hk->h", ac[..., 1], bc[..., 1])
+    spread = np.einsum("hkd,hkd->h", ac[..., :2], ac[..., :2])
+    ok = spread > (threshold * threshold)                       # two samples too close say nothing about yaw
+    if not ok.any():
+        return _failed("every RANSAC sample was degenerate (points too close together)", n, 0, float("nan"),
+                       iters, inliers_all)
+    th = np.arctan2(s[ok], c[ok])
+    cos, sin = np.cos(th)[:, None], np.sin(th)[:, None]
+    tx = cb[ok, 0] - (np.cos(th) * ca[ok, 0] - np.sin(th) * ca[ok, 1])
+    ty = cb[ok, 1] - (np.sin(th) * ca[ok, 0] + np.cos(th) * ca[ok, 1])
+    tz = cb[ok, 2] - ca[ok, 2]
+    # Residuals of every hypothesis on every point: (h, n), elementwise only (no BLAS, see _kabsch_masked).
+    rx = cos * a[:, 0] - sin * a[:, 1] + tx[:, None] - b[:, 0]
+    ry = sin * a[:, 0] + cos * a[:, 1] + ty[:, None] - b[:, 1]
+    rz = a[:, 2] + tz[:, None] - b[:, 2]
+    d2 = rx * rx + ry * ry + rz * rz
+    thr2 = threshold * threshold
+    inl = d2 < thr2
+    count = np.count_nonzero(inl, axis=1)
+    top = np.flatnonzero(count == count.max())
+    best = int(top[np.argmin(np.minimum(d2[top], thr2).sum(axis=1))]) if top.size > 1 else int(top[0])
+    mask = inl[best]
+    r2 = d2[best]
+    theta, t = float(th[best]), np.array([tx[best], ty[best], tz[best]])
+    for _ in range(2):          # refit on the inliers, re-select, refit once more
+        if np.count_nonzero(mask) < sample_size:
+            break
+        theta, t = _yaw_fit(a, b, mask.astype(np.float64))
+        res = a @ _rz(theta).T + t - b
+        r2 = np.einsum("nd,nd->n", res, res)
+        mask = r2 < thr2
+    T = np.eye(4)
+    T[:3, :3] = _rz(theta)
+    T[:3, 3] = t
+    n_in = int(np.count_nonzero(mask))
+    rmse = float(np.sqrt(np.mean(r2[mask]))) if n_in else float("nan")
+    inliers_all[idx_finite[mask]] = True
+    ratio = n_in / n
+    if ratio < min_inlier_ratio:
+        return _failed(f"inlier ratio {ratio:.2f} ({n_in}/{n} within {threshold * 1000:.1f} mm) is below "
+                       f"min_inlier_ratio {min_inlier_ratio:.2f}", n, n_in, rmse, iters, inliers_all)
+    return RigidFit(T, True, "", n, n_in, ratio, rmse, iters, inliers_all)
