@@ -1,0 +1,112 @@
+"""`compservo servo-check`: the FlowControl alignment test, made stricter.
+
+Record one keyframe looking down at the target shape, start the TCP from random offsets (up to ±4 cm per axis and
+±15° yaw) and servo back to it from the wrist camera alone. The keyframe's recorded TCP pose is the ground truth
+(the scene is static), so errors are exact. The scene's segmentation is read once, for the demo-side mask.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from robots.sim.assets import get_shape
+from robots.sim.experts import ScriptedExpert, tcp_yaw
+from robots.sim.scenes import make_env
+from skills.servoing.alignment import AlignmentConfig, DemoView, align, clip_motion
+from skills.servoing.tracking import TrackingConfig
+from skills.vision.flow import make_flow
+
+KEYFRAME_CAMERA_HEIGHT = 0.22     # camera above the object's top face, metres
+
+
+@dataclass(frozen=True)
+class ServoCheckConfig:
+    trials: int = 20
+    seed: int = 0
+    flow: str = "dis"
+    mode: str = "yaw"
+    max_offset: float = 0.04
+    max_yaw: float = np.deg2rad(15.0)
+    iterations: int = 30
+    threshold: float = 0.0005         # loss (m) at which a trial counts as converged
+
+
+def _wrap(a):
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _errors(T: np.ndarray, T_ref: np.ndarray) -> tuple[float, float]:
+    """Position error (mm) and yaw error (deg) of a TCP pose against the reference."""
+    return (float(np.linalg.norm(T[:3, 3] - T_ref[:3, 3]) * 1e3),
+            float(abs(np.rad2deg(_wrap(tcp_yaw(T) - tcp_yaw(T_ref))))))
+
+
+def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
+    env = make_env("shape_sort", robot)
+    flow = make_flow(cfg.flow)
+    acfg = AlignmentConfig(mode=cfg.mode, seed=cfg.seed)
+    tcfg = TrackingConfig()
+    rng = np.random.default_rng(cfg.seed)
+    trials = []
+    t_start = time.perf_counter()
+    try:
+        env.reset(seed=cfg.seed)
+        expert = ScriptedExpert(env)
+        T_obj = env.object_pose()
+        # The camera sits -T_tcp_cam[2, 3] behind the TCP along the (downward) tool axis.
+        camera_z = get_shape(env.truth.target).height + KEYFRAME_CAMERA_HEIGHT
+        T_kf = expert._camera_over(T_obj[:2, 3], camera_z + env.spec_robot.camera.T_tcp_cam[2, 3],
+                                   tcp_yaw(env.robot.tcp_pose()))
+        env.robot.move_to(T_kf)
+        T_kf = env.robot.tcp_pose()
+        frame = env.robot.render()
+        view = DemoView(frame.rgb, frame.depth, env.foreground_mask(frame.segmentation, "target_shape"),
+                        env.robot.camera.K.copy(), T_kf, env.spec_robot.camera.T_tcp_cam.copy())
+        for _ in range(cfg.trials):
+            offset = np.eye(4)
+            offset[:3, :3] = Rotation.from_euler("z", rng.uniform(-1, 1) * cfg.max_yaw).as_matrix()
+            offset[:3, 3] = rng.uniform(-1, 1, 3) * cfg.max_offset
+            start = T_kf.copy()
+            start[:3, 3] += offset[:3, 3]
+            start[:3, :3] = offset[:3, :3] @ T_kf[:3, :3]
+            env.robot.move_to(start)
+            first, converged, it = None, False, 0
+            for it in range(1, cfg.iterations + 1):
+                obs = env.robot.observe()
+                a = align(view, obs, flow, acfg)
+                if first is None:
+                    first = _errors(a.T_world_tcp_goal, T_kf) if a.success else (float("inf"), float("inf"))
+                if not a.success:
+                    continue
+                if a.loss < cfg.threshold:
+                    env.robot.move_to(a.T_world_tcp_goal)
+                    converged = True
+                    break
+                env.robot.move_to(clip_motion(obs.T_world_tcp, a.T_world_tcp_goal, tcfg.max_step_translation,
+                                              tcfg.max_step_rotation))
+            pos, yaw = _errors(env.robot.tcp_pose(), T_kf)
+            trials.append({"converged": converged, "iterations": it, "position_error_mm": pos, "yaw_error_deg": yaw,
+                           "first_position_error_mm": first[0], "first_yaw_error_deg": first[1]})
+            if progress is not None:
+                progress.update(1)
+    finally:
+        env.close()
+    conv = [t for t in trials if t["converged"]]
+    def med(key, rows):
+        return float(np.median([t[key] for t in rows])) if rows else float("nan")
+    def p95(key, rows):
+        return float(np.percentile([t[key] for t in rows], 95)) if rows else float("nan")
+    return {
+        "robot": robot, "flow": cfg.flow, "mode": cfg.mode, "trials": cfg.trials, "seed": cfg.seed,
+        "converged_rate": len(conv) / len(trials),
+        "median_position_error_mm": med("position_error_mm", conv), "p95_position_error_mm": p95("position_error_mm", conv),
+        "median_yaw_error_deg": med("yaw_error_deg", conv), "p95_yaw_error_deg": p95("yaw_error_deg", conv),
+        "median_iterations": med("iterations", conv),
+        "first_estimate_median_position_error_mm": med("first_position_error_mm", trials),
+        "first_estimate_median_yaw_error_deg": med("first_yaw_error_deg", trials),
+        "seconds": round(time.perf_counter() - t_start, 2),
+        "trial_results": trials,
+    }

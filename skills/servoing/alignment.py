@@ -1,0 +1,167 @@
+"""Frame alignment: one demo keyframe + one live observation -> relative transform, TCP goal and loss.
+
+Flow from the demo RGB to the live RGB is read at the demo mask's pixels, both sides are lifted to 3D with their
+own depth and intrinsics, and a rigid transform T = T_livecam_democam (live = T · demo) is fitted robustly. The
+camera must move to where the demo camera was, so the TCP goal is
+
+    T_world_tcp_goal = T_world_tcp_live · T_tcp_cam · T · T_tcp_cam⁻¹.
+
+Yaw mode (the paper's simulation mode) fits only x, y, z and yaw in gravity-aligned frames, so the tool keeps
+pointing down and tilt noise cannot leak into the translation; 6-DoF mode fits the full transform.
+
+Loss (metres): ‖Δp‖ + r·|Δθ| for the TCP motion Δ the fit asks for, with r = `lever_arm` (5 cm, the size of the
+objects): the largest displacement the error causes at a point of the held object. It replaces the authors'
+unit-less ‖(100dx, 100dy)‖ + 50|dz|/3 + 45|yaw|, which weighs z three times less than x and y for no stated reason.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from robots.errors import CompservoError
+from robots.protocol import Observation
+from skills.vision.correspondence import correspondences
+from skills.vision.flow import FlowBackend
+from skills.vision.rigid import RigidFit, ransac_rigid, ransac_yaw
+
+ALIGNMENT_MODES = ("yaw", "6dof")
+PREALIGN_MODES = ("never", "on_failure", "always")
+
+
+@dataclass(frozen=True)
+class AlignmentConfig:
+    mode: str = "yaw"
+    ransac_threshold: float = 0.002      # inlier distance, metres (the authors' value)
+    min_points: int = 32                 # the authors' minimum
+    # Correct fits on rendered pairs had inlier ratios of 0.6-0.99; wrong ones that DIS produced far from the
+    # demo reached 0.3-0.47, so 0.5 separates them.
+    min_inlier_ratio: float = 0.5
+    prealign: str = "on_failure"         # global-motion start for the flow: "never", "on_failure" or "always"
+    max_points: int = 4000
+    seed: int = 0
+    lever_arm: float = 0.05              # metres per radian in the loss
+
+    def __post_init__(self):
+        if self.mode not in ALIGNMENT_MODES:
+            raise CompservoError(f"unknown alignment mode '{self.mode}'; choose one of: {', '.join(ALIGNMENT_MODES)}")
+        if self.prealign not in PREALIGN_MODES:
+            raise CompservoError(f"unknown prealign mode '{self.prealign}'; choose one of: {', '.join(PREALIGN_MODES)}")
+        if not self.ransac_threshold > 0 or not self.lever_arm >= 0:
+            raise CompservoError("ransac_threshold must be > 0 and lever_arm >= 0")
+
+
+@dataclass
+class DemoView:
+    """What alignment needs of a demo keyframe."""
+    rgb: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    K: np.ndarray
+    T_world_tcp: np.ndarray      # the demo's TCP pose there (only its orientation is used, for gravity)
+    T_tcp_cam: np.ndarray
+
+
+@dataclass
+class Alignment:
+    success: bool
+    reason: str
+    T_live_demo: np.ndarray          # camera transform, live = T · demo
+    T_world_tcp_goal: np.ndarray     # where the TCP must go; the live TCP pose when success is False
+    loss: float                      # metres (see module docstring); inf when success is False
+    translation: float               # ‖Δp‖ of the TCP motion asked for, metres
+    rotation: float                  # its rotation angle, radians
+    n_points: int
+    fit: RigidFit | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+    prealigned: bool = False         # the flow started from a global-motion estimate
+
+
+def tcp_motion_loss(T_delta: np.ndarray, lever_arm: float) -> tuple[float, float, float]:
+    dp = float(np.linalg.norm(T_delta[:3, 3]))
+    dr = float(Rotation.from_matrix(T_delta[:3, :3]).magnitude())
+    return dp + lever_arm * dr, dp, dr
+
+
+def _failed(reason: str, obs: Observation, n: int, fit=None, timings=None) -> Alignment:
+    return Alignment(False, reason, np.eye(4), obs.T_world_tcp.copy(), float("inf"), float("nan"), float("nan"), n,
+                     fit, timings or {})
+
+
+def align(view: DemoView, obs: Observation, flow: FlowBackend, config: AlignmentConfig = AlignmentConfig()
+          ) -> Alignment:
+    """Estimate where the TCP must go for the live view to match the demo keyframe. Never moves anything.
+
+    With prealign "on_failure", a fit that fails is tried once more with the flow started from a global-motion
+    estimate (far from the demo, plain DIS loses track); the close-range steps of a servo pay nothing for it.
+    """
+    if view.rgb.shape != obs.rgb.shape:
+        raise CompservoError(f"demo image {view.rgb.shape[1]}x{view.rgb.shape[0]} and live image "
+                             f"{obs.rgb.shape[1]}x{obs.rgb.shape[0]} differ in size; record and servo with the "
+                             f"same camera resolution")
+    if not np.any(view.mask):
+        return _failed("demo mask is empty", obs, 0)
+    first = _align_once(view, obs, flow, config, prealign=config.prealign == "always")
+    if first.success or config.prealign != "on_failure":
+        return first
+    second = _align_once(view, obs, flow, config, prealign=True)
+    second.timings = {k: first.timings.get(k, 0.0) + second.timings.get(k, 0.0) for k in ("flow", "fit")}
+    if not second.success:
+        second.reason = f"{first.reason}; with global prealignment: {second.reason}"
+    return second
+
+
+def _align_once(view: DemoView, obs: Observation, flow: FlowBackend, config: AlignmentConfig,
+                prealign: bool) -> Alignment:
+    t0 = time.perf_counter()
+    uv = flow.flow(view.rgb, obs.rgb, prealign=prealign)
+    t1 = time.perf_counter()
+    corr = correspondences(view.depth, view.mask, view.K, uv, obs.depth, obs.intrinsics,
+                           max_points=config.max_points, rng=config.seed)
+    timings = {"flow": t1 - t0}
+    if len(corr) < config.min_points:
+        timings["fit"] = time.perf_counter() - t1
+        out = _failed(corr.reason or f"only {len(corr)} valid correspondences", obs, len(corr), timings=timings)
+        out.prealigned = prealign
+        return out
+    fit_args = dict(threshold=config.ransac_threshold, min_points=config.min_points,
+                    min_inlier_ratio=config.min_inlier_ratio, seed=config.seed)
+    if config.mode == "yaw":
+        # Gravity-aligned camera frames: rotate each side by its own camera-to-world rotation.
+        R_d = (view.T_world_tcp @ view.T_tcp_cam)[:3, :3]
+        R_l = obs.T_world_cam[:3, :3]
+        fit = ransac_yaw(corr.demo_points @ R_d.T, corr.live_points @ R_l.T, **fit_args)
+        T_g = fit.T
+        T_live_demo = np.eye(4)
+        T_live_demo[:3, :3] = R_l.T @ T_g[:3, :3] @ R_d
+        T_live_demo[:3, 3] = R_l.T @ T_g[:3, 3]
+    else:
+        fit = ransac_rigid(corr.demo_points, corr.live_points, **fit_args)
+        T_live_demo = fit.T
+    timings["fit"] = time.perf_counter() - t1
+    if not fit.success:
+        out = _failed(f"rigid fit failed: {fit.reason}", obs, len(corr), fit, timings)
+        out.prealigned = prealign
+        return out
+    C = obs.T_tcp_cam
+    T_delta = C @ T_live_demo @ np.linalg.inv(C)           # TCP motion in the live TCP frame
+    loss, dp, dr = tcp_motion_loss(T_delta, config.lever_arm)
+    return Alignment(True, "", T_live_demo, obs.T_world_tcp @ T_delta, loss, dp, dr, len(corr), fit, timings,
+                     prealign)
+
+
+def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,
+                max_rotation: float) -> np.ndarray:
+    """Shorten a TCP motion so that no single step exceeds the limits (a bad fit cannot throw the arm)."""
+    T_delta = np.linalg.inv(T_world_tcp) @ T_world_goal
+    dp = T_delta[:3, 3]
+    rv = Rotation.from_matrix(T_delta[:3, :3]).as_rotvec()
+    s = min(1.0, max_translation / max(np.linalg.norm(dp), 1e-12), max_rotation / max(np.linalg.norm(rv), 1e-12))
+    if s >= 1.0:
+        return T_world_goal.copy()
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rv * s).as_matrix()
+    T[:3, 3] = dp * s
+    return T_world_tcp @ T

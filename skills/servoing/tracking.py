@@ -1,0 +1,186 @@
+"""Sequence tracking: imitate one demonstration part, keyframe by keyframe, from the wrist camera.
+
+Servo keyframes are reached by feed-forward (the recorded relative TCP motion from the previous keyframe) and
+then frame alignment repeated until the loss is under the keyframe's threshold; skip keyframes are reached by the
+recorded relative motion alone. Each keyframe's recorded gripper action runs when it is reached. The threshold
+grows while a keyframe takes long (×`growth` per iteration after `grow_after`, like the paper-era code), and a
+keyframe that exhausts its iteration budget fails the part with a reason. Every step is bounded: `PartServo.step()`
+does one alignment and at most one motion, so a behaviour tree can tick it.
+"""
+from __future__ import annotations
+
+import enum
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from robots.errors import CompservoError
+from robots.protocol import Robot
+from skills.memory import Demonstration, Part
+from skills.servoing.alignment import Alignment, AlignmentConfig, DemoView, align, clip_motion
+from skills.vision.flow import FlowBackend
+
+log = logging.getLogger(__name__)
+
+
+class Status(enum.Enum):
+    RUNNING = "running"
+    SUCCESS = "success"
+    FAILURE = "failure"
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    threshold: float = 0.001          # loss (metres) under which a servo keyframe counts as reached
+    grow_after: int = 10              # iterations on one keyframe before the threshold starts to grow
+    growth: float = 1.05              # threshold factor per iteration after that
+    budget: int = 30                  # alignment iterations per servo keyframe
+    max_fit_failures: int = 3         # consecutive failed alignments before the part fails
+    max_step_translation: float = 0.03   # per-step motion clip, metres
+    max_step_rotation: float = np.deg2rad(15.0)
+    final_correction: bool = True     # apply the converged estimate's last small correction
+    feed_forward: bool = True         # dead-reckon to a servo keyframe before aligning to it
+
+    def __post_init__(self):
+        if self.threshold <= 0 or self.budget < 1 or self.growth < 1.0 or self.max_fit_failures < 1:
+            raise CompservoError("tracking needs threshold > 0, budget >= 1, growth >= 1, max_fit_failures >= 1")
+
+    def threshold_at(self, iteration: int) -> float:
+        return self.threshold * self.growth ** max(0, iteration - self.grow_after)
+
+
+@dataclass
+class StepReport:
+    status: Status
+    keyframe: int                 # index into the demo's keyframes
+    keyframe_name: str
+    iteration: int
+    loss: float = float("nan")
+    reason: str = ""
+
+
+@dataclass
+class PartResult:
+    status: Status
+    reason: str
+    steps: int
+    alignments: list[Alignment] = field(default_factory=list)
+
+
+def demo_view(demo: Demonstration, k: int) -> DemoView:
+    kf = demo.keyframes[k]
+    return DemoView(kf.rgb, kf.depth, kf.mask, demo.intrinsics, demo.tcp_poses[kf.frame], demo.T_tcp_cam)
+
+
+class PartServo:
+    """Servo one part (keyframes part.start .. part.end of `demo`) on `robot`, one bounded step at a time.
+
+    The part's first keyframe is aligned to directly (the live state is where the previous part ended, not where
+    the demo was); later keyframes get the recorded relative motion first.
+    """
+
+    def __init__(self, robot: Robot, demo: Demonstration, part: Part, flow: FlowBackend,
+                 alignment: AlignmentConfig = AlignmentConfig(), tracking: TrackingConfig = TrackingConfig()):
+        if not 0 <= part.start <= part.end < len(demo.keyframes):
+            raise CompservoError(f"part {part} does not fit demo with {len(demo.keyframes)} keyframes")
+        self.robot, self.demo, self.part, self.flow = robot, demo, part, flow
+        self.acfg, self.tcfg = alignment, tracking
+        self.k = part.start
+        self.entered = False
+        self.iteration = 0
+        self.fit_failures = 0
+        self.steps = 0
+        self.alignments: list[Alignment] = []
+        self.done: StepReport | None = None
+
+    # --- one step -------------------------------------------------------------------------------------------
+    def step(self) -> StepReport:
+        if self.done is not None:
+            return self.done
+        self.steps += 1
+        kf = self.demo.keyframes[self.k]
+        if not self.entered:
+            self.entered = True
+            self.iteration = 0
+            self.fit_failures = 0
+            if self.k != self.part.start and (kf.kind == "skip" or self.tcfg.feed_forward):
+                if not self._dead_reckon(kf.rel_motion, linear=kf.kind == "skip"):
+                    return self._finish(Status.FAILURE, f"keyframe {kf.name}: recorded motion is not reachable")
+            if kf.kind == "skip":
+                return self._reached()
+            return self._report(Status.RUNNING)
+        return self._servo_iteration()
+
+    def _servo_iteration(self) -> StepReport:
+        kf = self.demo.keyframes[self.k]
+        obs = self.robot.observe()
+        a = align(demo_view(self.demo, self.k), obs, self.flow, self.acfg)
+        self.alignments.append(a)
+        self.iteration += 1
+        if not a.success:
+            self.fit_failures += 1
+            if self.fit_failures >= self.tcfg.max_fit_failures:
+                return self._finish(Status.FAILURE, f"keyframe {kf.name}: alignment failed "
+                                                    f"{self.fit_failures} times in a row ({a.reason})")
+            return self._report(Status.RUNNING, reason=a.reason)
+        self.fit_failures = 0
+        threshold = self.tcfg.threshold_at(self.iteration)
+        if a.loss < threshold:
+            if self.tcfg.final_correction:
+                self.robot.move_to(a.T_world_tcp_goal)
+            return self._reached(loss=a.loss)
+        if self.iteration >= self.tcfg.budget:
+            return self._finish(Status.FAILURE, f"keyframe {kf.name}: not converged in {self.iteration} iterations "
+                                                f"(loss {a.loss * 1e3:.2f} mm > {threshold * 1e3:.2f} mm)", a.loss)
+        goal = clip_motion(obs.T_world_tcp, a.T_world_tcp_goal, self.tcfg.max_step_translation,
+                           self.tcfg.max_step_rotation)
+        if not self.robot.move_to(goal):
+            return self._finish(Status.FAILURE, f"keyframe {kf.name}: servo goal is not reachable", a.loss)
+        return self._report(Status.RUNNING, loss=a.loss)
+
+    # --- helpers --------------------------------------------------------------------------------------------
+    def _dead_reckon(self, rel_motion: np.ndarray, linear: bool) -> bool:
+        goal = self.robot.tcp_pose() @ rel_motion
+        if linear and self.robot.move_linear(goal):
+            return True
+        return self.robot.move_to(goal)
+
+    def _reached(self, loss: float = float("nan")) -> StepReport:
+        kf = self.demo.keyframes[self.k]
+        if kf.gripper_action == "close":
+            self.robot.close_gripper()
+        elif kf.gripper_action == "open":
+            self.robot.open_gripper()
+        if self.k >= self.part.end:
+            return self._finish(Status.SUCCESS, "", loss)
+        report = self._report(Status.RUNNING, loss=loss)
+        self.k += 1
+        self.entered = False
+        return report
+
+    def _report(self, status: Status, loss: float = float("nan"), reason: str = "") -> StepReport:
+        kf = self.demo.keyframes[self.k]
+        return StepReport(status, self.k, kf.name, self.iteration, loss, reason)
+
+    def _finish(self, status: Status, reason: str, loss: float = float("nan")) -> StepReport:
+        self.done = self._report(status, loss, reason)
+        if status is Status.FAILURE:
+            log.info("part %s failed: %s", self.part, reason)
+        return self.done
+
+    # --- plain call -----------------------------------------------------------------------------------------
+    def run(self, max_steps: int = 10_000) -> PartResult:
+        """Servo the whole part without a tree."""
+        report = self.step()
+        while report.status is Status.RUNNING and self.steps < max_steps:
+            report = self.step()
+        if report.status is Status.RUNNING:
+            report = self._finish(Status.FAILURE, f"step limit {max_steps} reached")
+        return PartResult(report.status, report.reason, self.steps, self.alignments)
+
+
+def servo_part(robot: Robot, demo: Demonstration, part: Part, flow: FlowBackend,
+               alignment: AlignmentConfig = AlignmentConfig(), tracking: TrackingConfig = TrackingConfig()
+               ) -> PartResult:
+    return PartServo(robot, demo, part, flow, alignment, tracking).run()
