@@ -51,15 +51,24 @@ class Samples:
 
 def _ruckig_samples(start: JointState, target: np.ndarray, limits: Limits, dt: float) -> Samples:
     n = len(target)
+    # Round-off velocities (1e-16) on a start at the target make Ruckig throw instead of planning nothing.
+    dq0 = np.where(np.abs(start.dq) < 1e-9, 0.0, start.dq)
+    ddq0 = np.where(np.abs(start.ddq) < 1e-9, 0.0, start.ddq)
+    if not dq0.any() and not ddq0.any() and np.allclose(start.q, target, rtol=0.0, atol=1e-12):
+        z = np.zeros((1, n))
+        return Samples(np.array([dt]), np.asarray(target, dtype=float)[None].copy(), z, z.copy())
     otg, inp, traj = ruckig.Ruckig(n, dt), ruckig.InputParameter(n), ruckig.Trajectory(n)
-    inp.current_position, inp.current_velocity = start.q.tolist(), start.dq.tolist()
+    inp.current_position, inp.current_velocity = start.q.tolist(), dq0.tolist()
     # Ruckig rejects a start acceleration beyond the limit; the commanded state is always within it.
-    inp.current_acceleration = np.clip(start.ddq, -limits.acceleration, limits.acceleration).tolist()
+    inp.current_acceleration = np.clip(ddq0, -limits.acceleration, limits.acceleration).tolist()
     inp.target_position = np.asarray(target, dtype=float).tolist()
     inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
     inp.max_velocity, inp.max_acceleration = limits.velocity.tolist(), limits.acceleration.tolist()
     inp.max_jerk = limits.jerk.tolist()
-    result = otg.calculate(inp, traj)
+    try:
+        result = otg.calculate(inp, traj)
+    except ruckig.RuckigError as e:
+        raise CompservoError(f"Ruckig could not plan a motion to {np.round(target, 4).tolist()}: {e}") from None
     if result not in (ruckig.Result.Working, ruckig.Result.Finished):
         raise CompservoError(f"Ruckig could not plan a motion to {np.round(target, 4).tolist()}: {result}")
     steps = max(1, int(np.ceil(traj.duration / dt)))

@@ -14,7 +14,7 @@ import numpy as np
 from robots.sim.assets import get_shape
 from robots.sim.scenes import TaskEnv, yaw_of, yaw_pose
 
-LOCATE_HEIGHT = 0.26      # TCP height when looking at the object from above (m)
+LOCATE_HEIGHT = 0.22      # TCP height when looking at the object from above (m)
 PRE_GRASP_CLEARANCE = 0.07
 LIFT_HEIGHT = 0.16
 OVER_TARGET_CLEARANCE = 0.14
@@ -77,7 +77,8 @@ class ScriptedExpert:
         spec = get_shape(env.truth.target)
         home = env.robot.tcp_pose()
         home_yaw = tcp_yaw(home)
-        yield Waypoint("start", "servo", tcp_pose=None)
+        # Not servoed: from the home view the shape is a few dozen pixels wide; locate_high is the first servo target.
+        yield Waypoint("start", "skip", tcp_pose=None)
         T_obj = env.object_pose()
         yield Waypoint("locate_high", "servo", tcp_pose=self._camera_over(T_obj[:2, 3], LOCATE_HEIGHT, home_yaw))
         g_yaw = self._grasp_yaw(T_obj, home_yaw)

@@ -28,6 +28,9 @@ SORTER_WALL = 0.006
 LID_THICKNESS = 0.008
 HOLE_X = {"trapeze": -0.075, "oval": 0.0, "semicircle": 0.075}
 SURFACE_SIZE = (0.12, 0.12, 0.004)         # red pick-and-place target
+# Every scene shows the same physical objects, as in a lab: textures are fixed per object, not drawn per seed
+# (the flow matches texture, so a re-textured object would be a different object).
+TEXTURE_SEEDS = {"table": 3, "surface": 5, "sorter": 7, "trapeze": 11, "oval": 13, "semicircle": 17}
 SHAPE_COLOURS = {"trapeze": (60, 110, 200), "oval": (230, 180, 40), "semicircle": (60, 170, 80)}
 
 
@@ -125,7 +128,7 @@ class TaskEnv(gym.Env):
     # --- building ---------------------------------------------------------------------------------------------
     def _build_table(self, rng) -> None:
         # A large texture so the table keeps millimetre-scale detail across its 1.2 m (flow needs texture).
-        tex = self.world.load_texture(ensure_texture_png(self._assets, int(rng.integers(8)), (150, 120, 90), "speckle",
+        tex = self.world.load_texture(ensure_texture_png(self._assets, TEXTURE_SEEDS["table"], (150, 120, 90), "speckle",
                                                          size=2048))
         self.world.table_id = self.world.add_box([0.6, 0.6, 0.02], [0.35, 0.0, -0.02], texture=tex, friction=0.8)
 
@@ -148,7 +151,7 @@ class TaskEnv(gym.Env):
         yaw = float(rng.uniform(-1, 1) * cfg.fixture_yaw_jitter)
         if cfg.task == "pick_and_place":
             sx, sy, sz = SURFACE_SIZE
-            tex = self.world.load_texture(ensure_texture_png(self._assets, int(rng.integers(8)), (200, 30, 30), "noise"))
+            tex = self.world.load_texture(ensure_texture_png(self._assets, TEXTURE_SEEDS["surface"], (200, 30, 30), "noise"))
             body = self.world.add_box([sx / 2, sy / 2, sz / 2], [centre[0], centre[1], sz / 2], yaw=yaw, texture=tex)
             self.truth.fixture_ids = (body,)
             self.truth.T_world_fixture = yaw_pose([centre[0], centre[1], sz], yaw)
@@ -164,7 +167,7 @@ class TaskEnv(gym.Env):
         vis = p.createVisualShape(p.GEOM_MESH, fileName=lid_path, physicsClientId=c)
         lid = p.createMultiBody(0, col, vis, basePosition=[centre[0], centre[1], lid_z], baseOrientation=quat,
                                 physicsClientId=c)
-        tex = self.world.load_texture(ensure_texture_png(self._assets, int(rng.integers(8)), (200, 70, 40), "checker_noise"))
+        tex = self.world.load_texture(ensure_texture_png(self._assets, TEXTURE_SEEDS["sorter"], (200, 70, 40), "checker_noise"))
         p.changeVisualShape(lid, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
         p.changeDynamics(lid, -1, lateralFriction=LATERAL_FRICTION, physicsClientId=c)
         # Walls (four boxes) below the lid, one static compound body.
@@ -185,7 +188,7 @@ class TaskEnv(gym.Env):
         self.truth.lid_top_z = sz
         self.truth.holes = {n: T_fix @ yaw_pose([HOLE_X[n], 0.0, 0.0], 0.0) for n in SHAPES}
 
-    def _place_objects(self, rng) -> None:
+    def _place_objects(self, rng, target_pose=None) -> None:
         cfg = self.config
         target = cfg.target_object if cfg.target_object != "random" else str(rng.choice(sorted(SHAPES)))
         names = list(cfg.objects) if cfg.objects else [target]
@@ -202,13 +205,22 @@ class TaskEnv(gym.Env):
         else:
             raise CompservoError("could not place the objects without overlap; widen position_range")
         yaws = fixture_yaw + rng.uniform(-1, 1, len(names)) * cfg.yaw_range
+        if target_pose is not None:
+            # An explicit target pose (x, y, yaw): e.g. a scene near a given demo's, for replay tests.
+            i = names.index(target)
+            xy[i], yaws[i] = np.asarray(target_pose[:2], dtype=float), float(target_pose[2])
         self.truth.target = target
-        self.truth.object_ids = {n: self._add_shape(n, xy[i], float(yaws[i]), int(rng.integers(1 << 16)))
+        self.truth.object_ids = {n: self._add_shape(n, xy[i], float(yaws[i]), TEXTURE_SEEDS[n])
                                  for i, n in enumerate(names)}
 
     # --- gym API ----------------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Rebuild the scene of `seed`. options: {"target_pose": (x, y, yaw)} puts the target shape there."""
         super().reset(seed=seed)
+        options = options or {}
+        unknown = set(options) - {"target_pose"}
+        if unknown:
+            raise CompservoError(f"unknown reset option(s) {sorted(unknown)}; known: target_pose")
         rng = self.np_random
         if self.world is not None:
             self.world.close()
@@ -216,7 +228,7 @@ class TaskEnv(gym.Env):
         self.truth = GroundTruth()
         self._build_table(rng)
         self._build_fixture(rng)
-        self._place_objects(rng)
+        self._place_objects(rng, options.get("target_pose"))
         self.robot = SimRobot(self.world, self.spec_robot)
         self.world.step(60)   # let the objects settle on the table
         return self._obs(), self._info()

@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -25,6 +26,7 @@ from robots.errors import CompservoError
 from robots.protocol import Observation
 from skills.vision.correspondence import correspondences
 from skills.vision.flow import FlowBackend
+from skills.vision.global_motion import SceneMotion, object_similarity
 from skills.vision.rigid import RigidFit, ransac_rigid, ransac_yaw
 
 ALIGNMENT_MODES = ("yaw", "6dof")
@@ -39,7 +41,15 @@ class AlignmentConfig:
     # Correct fits on rendered pairs had inlier ratios of 0.6-0.99; wrong ones that DIS produced far from the
     # demo reached 0.3-0.47, so 0.5 separates them.
     min_inlier_ratio: float = 0.5
-    prealign: str = "on_failure"         # global-motion start for the flow: "never", "on_failure" or "always"
+    prealign: str = "on_failure"         # coarse motion prior for the flow: "never", "on_failure" or "always"
+    # A fit at least this consistent is taken without trying a prior. Far from the demo, plain DIS gave wrong
+    # fits with inlier ratios of 0.53-0.73 that converged 45 mm off; right fits had 0.95-1.0.
+    trusted_inlier_ratio: float = 0.85
+    # Flow within a few pixels of the mask's outline is dragged along by the background (DIS works on 8 px
+    # patches); on a rendered pair, eroding by 5 px raised the share of object pixels with < 1 px error from
+    # about 0.5 to 0.85-0.99. Small masks are eroded less, so that `min_mask_pixels` remain.
+    mask_erosion_px: int = 5
+    min_mask_pixels: int = 300
     max_points: int = 4000
     seed: int = 0
     lever_arm: float = 0.05              # metres per radian in the loss
@@ -76,7 +86,7 @@ class Alignment:
     n_points: int
     fit: RigidFit | None = None
     timings: dict[str, float] = field(default_factory=dict)
-    prealigned: bool = False         # the flow started from a global-motion estimate
+    prior: str = "none"              # which coarse motion prior the flow started from: none, object, scene
 
 
 def tcp_motion_loss(T_delta: np.ndarray, lever_arm: float) -> tuple[float, float, float]:
@@ -90,12 +100,24 @@ def _failed(reason: str, obs: Observation, n: int, fit=None, timings=None) -> Al
                      fit, timings or {})
 
 
-def align(view: DemoView, obs: Observation, flow: FlowBackend, config: AlignmentConfig = AlignmentConfig()
-          ) -> Alignment:
+def servo_mask(mask: np.ndarray, erosion_px: int, min_pixels: int) -> np.ndarray:
+    """The demo mask eroded by up to `erosion_px`, keeping at least `min_pixels` where the mask has them."""
+    m = mask.astype(np.uint8)
+    for r in range(erosion_px, 0, -1):
+        eroded = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+        if int(eroded.sum()) >= min_pixels:
+            return eroded.astype(bool)
+    return mask.astype(bool)
+
+
+def align(view: DemoView, obs: Observation, flow: FlowBackend, config: AlignmentConfig = AlignmentConfig(),
+          scene_motion: SceneMotion | None = None) -> Alignment:
     """Estimate where the TCP must go for the live view to match the demo keyframe. Never moves anything.
 
-    With prealign "on_failure", a fit that fails is tried once more with the flow started from a global-motion
-    estimate (far from the demo, plain DIS loses track); the close-range steps of a servo pay nothing for it.
+    With prealign "on_failure", a fit that fails or is not clearly consistent (inlier ratio below
+    `trusted_inlier_ratio`) is tried again with the flow started from a coarse motion prior: first the demo object
+    matched into the live image (it may have moved against the table), then the whole scene's ORB similarity (the
+    camera moved far). The most consistent successful fit wins. Close-range servo steps pay nothing for this.
     """
     if view.rgb.shape != obs.rgb.shape:
         raise CompservoError(f"demo image {view.rgb.shape[1]}x{view.rgb.shape[0]} and live image "
@@ -103,28 +125,51 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
                              f"same camera resolution")
     if not np.any(view.mask):
         return _failed("demo mask is empty", obs, 0)
-    first = _align_once(view, obs, flow, config, prealign=config.prealign == "always")
-    if first.success or config.prealign != "on_failure":
-        return first
-    second = _align_once(view, obs, flow, config, prealign=True)
-    second.timings = {k: first.timings.get(k, 0.0) + second.timings.get(k, 0.0) for k in ("flow", "fit")}
-    if not second.success:
-        second.reason = f"{first.reason}; with global prealignment: {second.reason}"
-    return second
+    mask = servo_mask(view.mask, config.mask_erosion_px, config.min_mask_pixels)
+    attempts: list[Alignment] = []
+
+    def trusted() -> bool:
+        a = attempts[-1] if attempts else None
+        return a is not None and a.success and a.fit.inlier_ratio >= config.trusted_inlier_ratio
+
+    if config.prealign != "always":
+        attempts.append(_align_once(view, mask, obs, flow, config, None, "none"))
+    if config.prealign != "never" and not trusted():
+        g0, g1 = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
+        for name, estimate in (("object", lambda: object_similarity(g0, view.mask, g1)),
+                               ("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1))):
+            t = time.perf_counter()
+            S = estimate()
+            dt = time.perf_counter() - t
+            if S is not None:
+                attempts.append(_align_once(view, mask, obs, flow, config, S, name))
+                attempts[-1].timings["prior"] = dt
+                if trusted():
+                    break
+    if not attempts:
+        return _failed("no coarse motion prior could be found for the flow", obs, 0)
+    good = [a for a in attempts if a.success]
+    out = max(good, key=lambda a: a.fit.inlier_ratio) if good else attempts[-1]
+    if len(attempts) > 1:
+        keys = {k for a in attempts for k in a.timings}
+        out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in keys}
+        if not out.success:
+            out.reason = "; ".join(f"{a.prior} prior: {a.reason}" for a in attempts)
+    return out
 
 
-def _align_once(view: DemoView, obs: Observation, flow: FlowBackend, config: AlignmentConfig,
-                prealign: bool) -> Alignment:
+def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBackend, config: AlignmentConfig,
+                prior: np.ndarray | None, prior_name: str) -> Alignment:
     t0 = time.perf_counter()
-    uv = flow.flow(view.rgb, obs.rgb, prealign=prealign)
+    uv = flow.flow(view.rgb, obs.rgb, prior=prior)
     t1 = time.perf_counter()
-    corr = correspondences(view.depth, view.mask, view.K, uv, obs.depth, obs.intrinsics,
+    corr = correspondences(view.depth, mask, view.K, uv, obs.depth, obs.intrinsics,
                            max_points=config.max_points, rng=config.seed)
     timings = {"flow": t1 - t0}
     if len(corr) < config.min_points:
         timings["fit"] = time.perf_counter() - t1
         out = _failed(corr.reason or f"only {len(corr)} valid correspondences", obs, len(corr), timings=timings)
-        out.prealigned = prealign
+        out.prior = prior_name
         return out
     fit_args = dict(threshold=config.ransac_threshold, min_points=config.min_points,
                     min_inlier_ratio=config.min_inlier_ratio, seed=config.seed)
@@ -143,13 +188,13 @@ def _align_once(view: DemoView, obs: Observation, flow: FlowBackend, config: Ali
     timings["fit"] = time.perf_counter() - t1
     if not fit.success:
         out = _failed(f"rigid fit failed: {fit.reason}", obs, len(corr), fit, timings)
-        out.prealigned = prealign
+        out.prior = prior_name
         return out
     C = obs.T_tcp_cam
     T_delta = C @ T_live_demo @ np.linalg.inv(C)           # TCP motion in the live TCP frame
     loss, dp, dr = tcp_motion_loss(T_delta, config.lever_arm)
     return Alignment(True, "", T_live_demo, obs.T_world_tcp @ T_delta, loss, dp, dr, len(corr), fit, timings,
-                     prealign)
+                     prior_name)
 
 
 def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,

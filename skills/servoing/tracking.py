@@ -1,8 +1,11 @@
 """Sequence tracking: imitate one demonstration part, keyframe by keyframe, from the wrist camera.
 
-Servo keyframes are reached by feed-forward (the recorded relative TCP motion from the previous keyframe) and
-then frame alignment repeated until the loss is under the keyframe's threshold; skip keyframes are reached by the
-recorded relative motion alone. Each keyframe's recorded gripper action runs when it is reached. The threshold
+Servo keyframes are reached by feed-forward and then frame alignment repeated until the loss is under the
+keyframe's threshold; skip keyframes are reached by the recorded relative motion alone. The feed-forward is the
+recorded relative TCP motion from the previous keyframe while the reference object stays the same; at the first
+servo keyframe on a new reference (the sorter after the shape was grasped) it is the demo's absolute TCP pose:
+the fixture stands where it stood in the demo, give or take its jitter, whereas a relative transport motion
+from a grasp that was turned by 15° would land 6 cm off over a 25 cm lever. Each keyframe's recorded gripper action runs when it is reached. The threshold
 grows while a keyframe takes long (×`growth` per iteration after `grow_after`, like the paper-era code), and a
 keyframe that exhausts its iteration budget fails the part with a reason. Every step is bounded: `PartServo.step()`
 does one alignment and at most one motion, so a behaviour tree can tick it.
@@ -93,6 +96,7 @@ class PartServo:
         self.steps = 0
         self.alignments: list[Alignment] = []
         self.done: StepReport | None = None
+        self.reference = demo.keyframes[part.start].mask_label   # what the last servoed keyframe was aligned to
 
     # --- one step -------------------------------------------------------------------------------------------
     def step(self) -> StepReport:
@@ -105,8 +109,14 @@ class PartServo:
             self.iteration = 0
             self.fit_failures = 0
             if self.k != self.part.start and (kf.kind == "skip" or self.tcfg.feed_forward):
-                if not self._dead_reckon(kf.rel_motion, linear=kf.kind == "skip"):
+                if kf.kind == "servo" and kf.mask_label != self.reference:
+                    ok = self.robot.move_to(self.demo.tcp_poses[kf.frame])
+                else:
+                    ok = self._dead_reckon(kf.rel_motion, linear=kf.kind == "skip")
+                if not ok:
                     return self._finish(Status.FAILURE, f"keyframe {kf.name}: recorded motion is not reachable")
+            if kf.kind == "servo":
+                self.reference = kf.mask_label
             if kf.kind == "skip":
                 return self._reached()
             return self._report(Status.RUNNING)

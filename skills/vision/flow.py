@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 
 from robots.errors import CompservoError
-from skills.vision.global_motion import GlobalMotion
+from skills.vision.global_motion import compose_flow, warp_back
 
 FLOW_BACKENDS = ("dis", "raft", "oracle")
 
@@ -30,11 +30,11 @@ FLOW_BACKENDS = ("dis", "raft", "oracle")
 class FlowBackend(Protocol):
     name: str
 
-    def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prealign: bool = False) -> np.ndarray:
+    def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
         """(H, W, 2) float32 flow at demo pixels, demo pixel + flow = live pixel.
 
-        `prealign` asks for a coarse global motion estimate first, for views far from the demo; backends
-        that do not need one (RAFT's all-pairs correlation, the oracle) ignore it.
+        `prior`: a 2×3 similarity with live ≈ prior · demo (see global_motion), for views far from the demo;
+        backends that do not need one (RAFT's all-pairs correlation, the oracle) ignore it.
         """
         ...
 
@@ -95,25 +95,21 @@ class DISFlow:
     name: str = field(default="dis", init=False)
     _dis: Any = field(default=None, init=False, repr=False, compare=False)
 
-    _global: Any = field(default=None, init=False, repr=False, compare=False)
-
     def __post_init__(self) -> None:
         if self.preset not in _DIS_PRESETS:
             raise CompservoError(f"unknown DIS preset {self.preset!r}; choose one of {list(_DIS_PRESETS)}")
         self._dis = cv2.DISOpticalFlow_create(_DIS_PRESETS[self.preset])
-        self._global = GlobalMotion()
 
-    def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prealign: bool = False) -> np.ndarray:
+    def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
         _check_pair(demo_rgb, live_rgb)
         g0 = _to_grey_u8(demo_rgb, "demo")
         g1 = _to_grey_u8(live_rgb, "live")
-        # DIS warm-starts from a passed-in flow of the right size. Only this pair's own global-motion estimate is
-        # ever passed in (never a previous pair's flow), so calls stay independent.
-        init = None
-        if prealign:
-            S = self._global.estimate(g0, g1)
-            init = None if S is None else GlobalMotion.initial_flow(S, g0.shape)
-        out = self._dis.calc(g0, g1, init)
+        if prior is not None:
+            # Flow to the live image warped back by the prior, then composed: DIS sees a small residual only.
+            residual = self._dis.calc(g0, warp_back(g1, prior), None)
+            return compose_flow(prior, residual)
+        # flow=None: DIS warm-starts from (and writes into) a passed-in flow; passing none keeps calls independent.
+        out = self._dis.calc(g0, g1, None)
         return np.ascontiguousarray(out, dtype=np.float32)
 
 
@@ -187,7 +183,7 @@ class RAFTFlow:
         raise CompservoError(f"RAFT weights file {str(path)!r} does not fit raft_{'/raft_'.join(order)} "
                              f"({'; '.join(errors)})")
 
-    def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prealign: bool = False) -> np.ndarray:
+    def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
         import torch
 
         _check_pair(demo_rgb, live_rgb)
@@ -278,7 +274,7 @@ class OracleFlow:
         return cls(np.asarray(demo_depth), _check_K(K_demo, "K_demo"), _check_T(T_world_cam_demo, "T_world_cam_demo"),
                    _check_K(K_live, "K_live"), _check_T(T_world_cam_live, "T_world_cam_live"))
 
-    def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prealign: bool = False) -> np.ndarray:
+    def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
         _check_pair(demo_rgb, live_rgb)
         if demo_rgb.shape[:2] != self.demo_depth.shape[:2]:
             raise CompservoError(f"oracle flow: images are {_size(demo_rgb)} but the demo depth is "

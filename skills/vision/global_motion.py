@@ -1,20 +1,46 @@
-"""Coarse global image motion from ORB features: the start DIS needs when the live view is far from the demo.
+"""Coarse image motion priors for flow far from the demo: a similarity S with live ≈ S · demo (pixels).
 
-DIS's coarsest pyramid level at 256×256 cannot follow shifts beyond about 5 cm at 0.2 m. A similarity
-transform (rotation, scale, shift) fitted to ORB matches over the whole image gives DIS an initial flow that
-is close enough. ORB with 500 features took 6.5 ms per pair here against 21 ms for SIFT, and both started DIS
-well enough for every trial of the ±4 cm / ±15° servo check, so ORB is used.
+DIS is accurate for small displacements but its coarsest pyramid level at 256×256 cannot follow large ones,
+nor an object that moved against its background. Two cheap estimates give it a start:
+
+* `object_similarity`: the demo's masked object, rotated over a range of angles, matched into the live image
+  with normalised cross-correlation (OpenCV matchTemplate with a mask). It finds the object itself even when the
+  table moved differently. Searched at half resolution, then refined at full resolution around the best angle.
+* `scene_similarity`: ORB features over the whole image and a RANSAC similarity: the camera's own motion,
+  scale included (ORB, 500 features: 6.5 ms per pair here, against 21 ms for SIFT with the same result on the
+  ±4 cm / ±15° servo check).
+
+Flow backends take the prior and compute flow from the demo to the live image warped back by S⁻¹, so that only
+a small, rotation-free residual is left for DIS; the flows are composed afterwards.
 """
 from __future__ import annotations
 
 import cv2
 import numpy as np
 
-_MIN_INLIERS = 8
+_MIN_ORB_INLIERS = 8
+_MIN_NCC = 0.5
 
 
-class GlobalMotion:
-    """Estimates a 2×3 similarity S with live ≈ S · demo (pixels). Holds OpenCV objects: one per thread."""
+def compose_flow(S: np.ndarray, residual: np.ndarray) -> np.ndarray:
+    """Flow demo -> live given live ≈ S(demo + residual flow in the S⁻¹-warped live image)."""
+    h, w = residual.shape[:2]
+    u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    x, y = u + residual[..., 0], v + residual[..., 1]
+    fu = S[0, 0] * x + S[0, 1] * y + S[0, 2] - u
+    fv = S[1, 0] * x + S[1, 1] * y + S[1, 2] - v
+    return np.ascontiguousarray(np.stack([fu, fv], axis=-1), dtype=np.float32)
+
+
+def warp_back(live: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """The live image resampled at S(x): aligned with the demo where the prior is right."""
+    h, w = live.shape[:2]
+    return cv2.warpAffine(live, S, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+class SceneMotion:
+    """ORB + RANSAC similarity over the whole image. Holds OpenCV objects: one per thread."""
 
     def __init__(self, n_features: int = 500, ratio: float = 0.8, reprojection_px: float = 3.0):
         self.orb = cv2.ORB_create(nfeatures=n_features, fastThreshold=5)
@@ -22,28 +48,83 @@ class GlobalMotion:
         self.ratio, self.reprojection_px = ratio, reprojection_px
 
     def estimate(self, demo_grey: np.ndarray, live_grey: np.ndarray) -> np.ndarray | None:
-        """The similarity, or None when too few features agree (then DIS starts from zero flow)."""
         k0, d0 = self.orb.detectAndCompute(demo_grey, None)
         k1, d1 = self.orb.detectAndCompute(live_grey, None)
-        if d0 is None or d1 is None or len(k0) < _MIN_INLIERS or len(k1) < 2:
+        if d0 is None or d1 is None or len(k0) < _MIN_ORB_INLIERS or len(k1) < 2:
             return None
         good = [m[0] for m in self.matcher.knnMatch(d0, d1, k=2)
                 if len(m) == 2 and m[0].distance < self.ratio * m[1].distance]
-        if len(good) < _MIN_INLIERS:
+        if len(good) < _MIN_ORB_INLIERS:
             return None
         p0 = np.float32([k0[m.queryIdx].pt for m in good])
         p1 = np.float32([k1[m.trainIdx].pt for m in good])
         S, inliers = cv2.estimateAffinePartial2D(p0, p1, method=cv2.RANSAC,
                                                  ransacReprojThreshold=self.reprojection_px)
-        if S is None or inliers is None or int(inliers.sum()) < _MIN_INLIERS:
+        if S is None or inliers is None or int(inliers.sum()) < _MIN_ORB_INLIERS:
             return None
         return S
 
-    @staticmethod
-    def initial_flow(S: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-        """(H, W, 2) float32 flow of the similarity: S(x) − x at every pixel."""
-        h, w = shape
-        u, v = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-        fu = S[0, 0] * u + S[0, 1] * v + S[0, 2] - u
-        fv = S[1, 0] * u + S[1, 1] * v + S[1, 2] - v
-        return np.ascontiguousarray(np.stack([fu, fv], axis=-1), dtype=np.float32)
+
+def _template(grey: np.ndarray, mask: np.ndarray, pad: int = 2):
+    ys, xs = np.nonzero(mask)
+    y0, y1 = max(int(ys.min()) - pad, 0), min(int(ys.max()) + pad + 1, grey.shape[0])
+    x0, x1 = max(int(xs.min()) - pad, 0), min(int(xs.max()) + pad + 1, grey.shape[1])
+    return grey[y0:y1, x0:x1], (mask[y0:y1, x0:x1].astype(np.uint8) * 255), (x0, y0)
+
+
+def _best_match(live: np.ndarray, templ: np.ndarray, tmask: np.ndarray, angles):
+    """(ncc, angle, S) of the best rotated-template match; S maps template-image pixels to live pixels.
+
+    The live image is padded by half the template on every side, so that a template that left the view in
+    part (a large fixture near the border) can still be placed; padding is constant grey and scores low.
+    """
+    h, w = templ.shape
+    side = int(np.ceil(np.hypot(h, w))) + 2
+    c = ((w - 1) / 2, (h - 1) / 2)
+    pad = side // 2
+    live = cv2.copyMakeBorder(live, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=int(live.mean()))
+    best = (-np.inf, 0.0, None)
+    for a in angles:
+        R = cv2.getRotationMatrix2D(c, float(a), 1.0)
+        R[:, 2] += [(side - w) / 2, (side - h) / 2]
+        tr = cv2.warpAffine(templ, R, (side, side))
+        mr = cv2.warpAffine(tmask, R, (side, side), flags=cv2.INTER_NEAREST)
+        if side > live.shape[0] or side > live.shape[1] or not mr.any():
+            continue
+        res = cv2.matchTemplate(live, tr, cv2.TM_CCOEFF_NORMED, mask=mr)
+        res[~np.isfinite(res)] = -1.0
+        _, ncc, _, loc = cv2.minMaxLoc(res)
+        if ncc > best[0]:
+            S = R.copy()
+            S[:, 2] += np.asarray(loc, dtype=float) - pad
+            best = (ncc, float(a), S)
+    return best
+
+
+def object_similarity(demo_grey: np.ndarray, demo_mask: np.ndarray, live_grey: np.ndarray,
+                      max_angle_deg: float = 30.0) -> np.ndarray | None:
+    """Rotation + shift of the demo's masked object into the live image, or None when nothing matches well.
+
+    Coarse search at half resolution (less for big objects) over ±`max_angle_deg` in 4° steps, then full
+    resolution at ±2° around the best angle.
+    """
+    if demo_mask.sum() < 64:
+        return None
+    # Coarse scale: half resolution, smaller still for big objects so the rotated template fits in the image.
+    ys, xs = np.nonzero(demo_mask)
+    side = np.hypot(np.ptp(ys) + 5, np.ptp(xs) + 5) + 2
+    f = min(0.5, 64.0 / side) if side > 128 else 0.5
+    small = lambda img: cv2.resize(img, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)  # noqa: E731
+    t_small, m_small, _ = _template(small(demo_grey), small(demo_mask.astype(np.uint8)) > 0)
+    ncc, angle, _ = _best_match(small(live_grey), t_small, m_small,
+                                np.arange(-max_angle_deg, max_angle_deg + 1e-6, 4))
+    if not ncc > _MIN_NCC:
+        return None
+    templ, tmask, (x0, y0) = _template(demo_grey, demo_mask)
+    ncc, angle, S_t = _best_match(live_grey, templ, tmask, np.arange(angle - 2, angle + 2 + 1e-6, 1))
+    # A template larger than the image cannot be searched at full resolution: stay with the coarse result.
+    if S_t is None or not ncc > _MIN_NCC:
+        return None
+    S = S_t.copy()
+    S[:, 2] -= S_t[:, :2] @ np.array([x0, y0], dtype=float)   # demo pixel -> template pixel -> live pixel
+    return S
