@@ -154,6 +154,47 @@ def cmd_expert(args) -> int:
     return 0
 
 
+def cmd_servo_check(args) -> int:
+    from executive.servo_check import ServoCheckConfig, servo_check
+
+    from robots.config import load_robot_spec
+    load_robot_spec(args.robot)   # an unknown robot is a user error before any work
+    cfg = ServoCheckConfig(trials=args.trials, seed=args.seed, flow=args.flow, mode=args.mode,
+                           iterations=args.iterations)
+    with _progress(args.trials, f"servo-check {args.robot}") as bar:
+        bar.unit = "trial"
+        res = servo_check(args.robot, cfg, progress=bar)
+    trials = res.pop("trial_results")
+    if args.trials_out:
+        Path(args.trials_out).write_text(json.dumps(trials, indent=1))
+    lines = [f"servo-check {args.robot} ({args.flow}, {args.mode}): converged {res['converged_rate']:.0%} of "
+             f"{args.trials} trials within {args.iterations} iterations (median {res['median_iterations']})",
+             f"  final error: median {res['median_position_error_mm']:.3f} mm / {res['median_yaw_error_deg']:.3f} deg, "
+             f"95th {res['p95_position_error_mm']:.3f} mm / {res['p95_yaw_error_deg']:.3f} deg",
+             f"  first estimate: median {res['first_estimate_median_position_error_mm']:.3f} mm / "
+             f"{res['first_estimate_median_yaw_error_deg']:.3f} deg"]
+    _emit(args, res, lines)
+    return 0
+
+
+def cmd_bench_servo(args) -> int:
+    from executive.benchmarks import PRESETS, bench_servo
+
+    presets = PRESETS if args.preset == "all" else (args.preset,)
+    with _progress(args.trials * len(presets), f"bench servo {args.robot}") as bar:
+        bar.unit = "trial"
+        res = bench_servo(args.robot, trials=args.trials, seed=args.seed, presets=presets, progress=bar)
+    lines = [f"servo step at {res['image']} on one thread, {res['machine']['cpu']} ({res['robot']}):"]
+    for name, r in res["presets"].items():
+        parts = ", ".join(f"{k} {r[k]['median_ms']:.1f}" for k in ("flow", "fit", "prior", "ik", "smoothing")
+                          if k in r)
+        lines.append(f"  {name}: compute median {r['compute']['median_ms']:.1f} ms (95th {r['compute']['p95_ms']:.1f}) "
+                     f"= {parts}; render {r['render']['median_ms']:.1f}, physics {r['physics']['median_ms']:.1f} ms; "
+                     f"{r['steps']} steps, {r['steps_with_prior']} needed a prior")
+    _emit(args, res, lines)
+    return 0
+
+
 # --- parser -----------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="compservo", description=__doc__.splitlines()[0])
@@ -201,11 +242,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=50, help="number of seeds (default: 50)")
     common(p)
     p.set_defaults(func=cmd_expert)
+
+    p = sub.add_parser("servo-check", help="FlowControl-style test: servo back to a keyframe from random offsets",
+                       description="Record one keyframe above the target shape, start the TCP from random offsets "
+                                   "(up to +-4 cm per axis and +-15 deg yaw) and servo back to it from the wrist "
+                                   "camera alone. Errors are against the keyframe's recorded TCP pose.")
+    p.add_argument("--robot", default="iiwa", help=f"robot: {' or '.join(ROBOTS)} (default: iiwa)")
+    p.add_argument("--trials", type=int, default=20, help="random starts (default: 20)")
+    p.add_argument("--seed", type=int, default=0, help="scene and offset seed (default: 0)")
+    p.add_argument("--flow", default="dis", help="flow backend: dis (default) or raft (needs --raft-weights)")
+    p.add_argument("--mode", default="yaw", help="action mode: yaw (tool down, default) or 6dof")
+    p.add_argument("--iterations", type=int, default=30, help="servo iterations per trial (default: 30)")
+    p.add_argument("--trials-out", default=None, help="also write every trial's figures to this JSON file")
+    common(p)
+    p.set_defaults(func=cmd_servo_check)
+
+    p = sub.add_parser("bench", help="speed figures")
+    bsub = p.add_subparsers(dest="bench_verb", required=True, metavar="WHAT")
+    q = bsub.add_parser("servo", help="time per servo step: flow, fit, IK + smoothing, render, physics")
+    q.add_argument("--robot", default="iiwa", help="robot (default: iiwa)")
+    q.add_argument("--trials", type=int, default=10, help="servo runs per preset (default: 10)")
+    q.add_argument("--seed", type=int, default=0)
+    q.add_argument("--preset", default="all", help="DIS preset: ultrafast, fast, medium or all (default)")
+    common(q)
+    q.set_defaults(func=cmd_bench_servo)
     return ap
 
 
 def _check_counts(args) -> None:
-    for name in ("demos", "episodes"):
+    for name in ("demos", "episodes", "trials", "iterations"):
         v = getattr(args, name, None)
         if v is not None and v < 1:
             raise CompservoError(f"--{name} must be at least 1, got {v}")

@@ -45,6 +45,10 @@ class AlignmentConfig:
     # A fit at least this consistent is taken without trying a prior. Far from the demo, plain DIS gave wrong
     # fits with inlier ratios of 0.53-0.73 that converged 45 mm off; right fits had 0.95-1.0.
     trusted_inlier_ratio: float = 0.85
+    # DIS's patches are translational, so it underestimates an image rotation (one-shot yaw error ~5% of the
+    # rotation). Above this rotation the flow is computed once more against the live image turned back by the
+    # first estimate: a second look, not a second motion.
+    refine_above_deg: float = 3.0
     # Flow within a few pixels of the mask's outline is dragged along by the background (DIS works on 8 px
     # patches); on a rendered pair, eroding by 5 px raised the share of object pixels with < 1 px error from
     # about 0.5 to 0.85-0.99. Small masks are eroded less, so that `min_mask_pixels` remain.
@@ -86,7 +90,8 @@ class Alignment:
     n_points: int
     fit: RigidFit | None = None
     timings: dict[str, float] = field(default_factory=dict)
-    prior: str = "none"              # which coarse motion prior the flow started from: none, object, scene
+    prior: str = "none"              # which motion prior the flow started from: none, object, scene, refine
+    pixel_pairs: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  # inlier (demo, live) px
 
 
 def tcp_motion_loss(T_delta: np.ndarray, lever_arm: float) -> tuple[float, float, float]:
@@ -150,6 +155,14 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         return _failed("no coarse motion prior could be found for the flow", obs, 0)
     good = [a for a in attempts if a.success]
     out = max(good, key=lambda a: a.fit.inlier_ratio) if good else attempts[-1]
+    if out.success and np.rad2deg(out.rotation) > config.refine_above_deg and out.pixel_pairs is not None:
+        S, _ = cv2.estimateAffinePartial2D(out.pixel_pairs[0].astype(np.float32),
+                                           out.pixel_pairs[1].astype(np.float32), method=cv2.LMEDS)
+        if S is not None:
+            refined = _align_once(view, mask, obs, flow, config, S, "refine")
+            attempts.append(refined)
+            if refined.success and refined.fit.inlier_ratio >= out.fit.inlier_ratio - 0.05:
+                out = refined
     if len(attempts) > 1:
         keys = {k for a in attempts for k in a.timings}
         out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in keys}
@@ -193,8 +206,11 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
     C = obs.T_tcp_cam
     T_delta = C @ T_live_demo @ np.linalg.inv(C)           # TCP motion in the live TCP frame
     loss, dp, dr = tcp_motion_loss(T_delta, config.lever_arm)
-    return Alignment(True, "", T_live_demo, obs.T_world_tcp @ T_delta, loss, dp, dr, len(corr), fit, timings,
-                     prior_name)
+    out = Alignment(True, "", T_live_demo, obs.T_world_tcp @ T_delta, loss, dp, dr, len(corr), fit, timings,
+                    prior_name)
+    inl = fit.inliers
+    out.pixel_pairs = (corr.demo_pixels[inl], corr.live_pixels[inl])
+    return out
 
 
 def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,

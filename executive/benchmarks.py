@@ -1,0 +1,130 @@
+"""`compservo bench servo`: where the time of one servo step goes, at 256×256 on one thread.
+
+A step is: render the wrist camera, compute flow from the demo keyframe, correspondences + rigid fit, IK and
+Ruckig smoothing of the goal, then the physics ticks that execute it. The servo-check scene is used: a keyframe
+above the target shape and starts at random offsets (±4 cm, ±15°) that the servo works back from, so the mix of
+far (prior needed) and close steps is that of a real servo. "compute" is flow + fit + IK + smoothing.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import time
+from contextlib import contextmanager
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from robots.sim.assets import get_shape
+from robots.sim.experts import ScriptedExpert, tcp_yaw
+from robots.sim.scenes import make_env
+from robots.smoothing import plan_joint_move
+from skills.servoing.alignment import AlignmentConfig, DemoView, align, clip_motion
+from skills.servoing.tracking import TrackingConfig
+from skills.vision.flow import DISFlow
+
+PRESETS = ("ultrafast", "fast", "medium")
+
+
+def machine() -> dict:
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            model = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
+            "platform": platform.platform()}
+
+
+@contextmanager
+def single_thread():
+    """One thread for OpenCV, torch and BLAS, as the issue's figures ask."""
+    import cv2
+    import torch
+    from threadpoolctl import threadpool_limits
+    cv_threads, torch_threads = cv2.getNumThreads(), torch.get_num_threads()
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    try:
+        with threadpool_limits(limits=1):
+            yield
+    finally:
+        cv2.setNumThreads(cv_threads)
+        torch.set_num_threads(torch_threads)
+
+
+def _stats(xs: list[float]) -> dict:
+    a = np.asarray(xs) * 1e3
+    return {"median_ms": round(float(np.median(a)), 3), "p95_ms": round(float(np.percentile(a, 95)), 3),
+            "n": int(a.size)}
+
+
+def bench_servo(robot: str = "iiwa", trials: int = 10, seed: int = 0, presets=PRESETS, iterations: int = 12,
+                progress=None) -> dict:
+    """Per-step timings per DIS preset; returns medians and 95th percentiles in milliseconds."""
+    results = {"machine": machine(), "robot": robot, "image": "256x256", "threads": 1, "presets": {}}
+    with single_thread():
+        for preset in presets:
+            env = make_env("shape_sort", robot)
+            try:
+                results["presets"][preset] = _bench_preset(env, DISFlow(preset), trials, seed, iterations, progress)
+            finally:
+                env.close()
+    return results
+
+
+def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) -> dict:
+    acfg, tcfg = AlignmentConfig(), TrackingConfig()
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    robot = env.robot
+    T_obj = env.object_pose()
+    camera_z = get_shape(env.truth.target).height + 0.22
+    T_kf = ScriptedExpert(env)._camera_over(T_obj[:2, 3], camera_z + env.spec_robot.camera.T_tcp_cam[2, 3],
+                                            tcp_yaw(robot.tcp_pose()))
+    robot.move_to(T_kf)
+    T_kf = robot.tcp_pose()
+    frame = robot.render()
+    view = DemoView(frame.rgb, frame.depth, env.foreground_mask(frame.segmentation, "target_shape"),
+                    robot.camera.K.copy(), T_kf, env.spec_robot.camera.T_tcp_cam.copy())
+    t = {k: [] for k in ("render", "flow", "fit", "prior", "ik", "smoothing", "physics", "compute")}
+    priors = 0
+    for _ in range(trials):
+        start = T_kf.copy()
+        start[:3, 3] += rng.uniform(-1, 1, 3) * 0.04
+        start[:3, :3] = Rotation.from_euler("z", rng.uniform(-1, 1) * np.deg2rad(15)).as_matrix() @ T_kf[:3, :3]
+        robot.move_to(start)
+        for _ in range(iterations):
+            t0 = time.perf_counter()
+            obs = robot.observe()
+            t1 = time.perf_counter()
+            a = align(view, obs, flow, acfg)
+            if not a.success:
+                break
+            goal = clip_motion(obs.T_world_tcp, a.T_world_tcp_goal, tcfg.max_step_translation,
+                               tcfg.max_step_rotation)
+            t2 = time.perf_counter()
+            ik = robot.solve_ik(goal)
+            t3 = time.perf_counter()
+            samples = plan_joint_move(robot.command, ik.q, robot.limits, robot.world.dt)
+            t4 = time.perf_counter()
+            robot.execute(samples)
+            t5 = time.perf_counter()
+            t["render"].append(t1 - t0)
+            t["flow"].append(a.timings.get("flow", 0.0))
+            t["fit"].append(a.timings.get("fit", 0.0))
+            t["prior"].append(a.timings.get("prior", 0.0))
+            priors += a.prior != "none"
+            t["ik"].append(t3 - t2)
+            t["smoothing"].append(t4 - t3)
+            t["physics"].append(t5 - t4)
+            t["compute"].append((t2 - t1) + (t4 - t2))
+            if a.loss < tcfg.threshold:
+                break
+        if progress is not None:
+            progress.update(1)
+    out = {k: _stats(v) for k, v in t.items() if v}
+    out["steps"] = len(t["compute"])
+    out["steps_with_prior"] = priors
+    return out

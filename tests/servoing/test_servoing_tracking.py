@@ -1,0 +1,85 @@
+"""Sequence tracking: threshold growth, budgets, and short end-to-end servos in sim."""
+import numpy as np
+import pytest
+from conftest import offset_pose
+
+from executive.recording import record_demo
+from executive.servo_check import ServoCheckConfig, servo_check
+from robots.errors import CompservoError
+from robots.sim.scenes import make_env, yaw_of
+from skills.memory import Part, partition
+from skills.servoing.tracking import PartServo, Status, TrackingConfig
+from skills.vision.flow import make_flow
+
+
+def test_threshold_grows_after_a_while():
+    cfg = TrackingConfig(threshold=0.001, grow_after=10, growth=1.05)
+    assert cfg.threshold_at(1) == cfg.threshold_at(10) == 0.001
+    assert cfg.threshold_at(11) == pytest.approx(0.00105)
+    assert cfg.threshold_at(20) == pytest.approx(0.001 * 1.05 ** 10)
+    with pytest.raises(CompservoError):
+        TrackingConfig(budget=0)
+
+
+@pytest.fixture(scope="module")
+def demo_and_scene():
+    env = make_env("shape_sort", "iiwa")
+    demo, info = record_demo(env, seed=0)
+    assert demo is not None, info
+    env.reset(seed=0)
+    T = env.object_pose()
+    yield env, demo, (T[0, 3], T[1, 3], yaw_of(T))
+    env.close()
+
+
+def test_budget_ends_a_stuck_keyframe_with_a_reason(demo_and_scene):
+    env, demo, (x, y, yaw) = demo_and_scene
+    env.reset(seed=7, options={"target_pose": (x + 0.02, y - 0.01, yaw + 0.2)})
+    k = [kf.name for kf in demo.keyframes].index("locate_high")
+    env.robot.move_to(demo.tcp_poses[demo.keyframes[k].frame])   # where a previous part would have ended
+    part = Part("d", 0, ("locate",), k, k)
+    servo = PartServo(env.robot, demo, part, make_flow("dis"), tracking=TrackingConfig(threshold=1e-7, budget=3))
+    result = servo.run()
+    assert result.status is Status.FAILURE
+    assert "not converged in 3 iterations" in result.reason and "locate_high" in result.reason
+    assert len(result.alignments) == 3
+
+
+def test_failed_fits_end_the_part_without_moving(demo_and_scene):
+    env, demo, _ = demo_and_scene
+    env.reset(seed=0)
+    k = [kf.name for kf in demo.keyframes].index("locate_high")
+    saved = demo.keyframes[k].depth
+    demo.keyframes[k].depth = np.zeros_like(saved)      # no demo depth: every alignment must fail
+    before = env.robot.tcp_pose()
+    try:
+        result = PartServo(env.robot, demo, Part("d", 0, ("locate",), k, k), make_flow("dis"),
+                           tracking=TrackingConfig(max_fit_failures=2)).run()
+    finally:
+        demo.keyframes[k].depth = saved
+    assert result.status is Status.FAILURE and "alignment failed 2 times" in result.reason
+    np.testing.assert_allclose(env.robot.tcp_pose(), before, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_short_servo_check_converges_precisely():
+    res = servo_check("iiwa", ServoCheckConfig(trials=3, seed=1))
+    assert res["converged_rate"] == 1.0
+    assert res["median_position_error_mm"] < 1.0 and res["median_yaw_error_deg"] < 0.3
+    assert res["first_estimate_median_position_error_mm"] < 3.0
+
+
+@pytest.mark.slow
+def test_replaying_a_demo_on_a_nearby_scene_sorts_the_shape():
+    env = make_env("shape_sort", "iiwa")
+    try:
+        demo, _ = record_demo(env, seed=3)
+        env.reset(seed=3)
+        T = env.object_pose()
+        env.reset(seed=40, options={"target_pose": (T[0, 3] + 0.02, T[1, 3] - 0.015, yaw_of(T) + np.deg2rad(10))})
+        result = PartServo(env.robot, demo, partition(demo, "d", 1)[0], make_flow("dis")).run()
+        env.world.step(120)
+        assert result.status is Status.SUCCESS, result.reason
+        assert env.stages()["success"]
+    finally:
+        env.close()
