@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -19,15 +18,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from executive.benchmarks import machine
 from executive.recording import record_demo
 from robots.sim.experts import run_expert
 from robots.sim.scenes import make_env
 from skills.memory import Bank
-
-
-def machine() -> dict:
-    return {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
-            "processor": platform.processor() or platform.machine()}
 
 
 def expert_success(task: str, robot: str, episodes: int, seed: int) -> dict:

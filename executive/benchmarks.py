@@ -3,7 +3,8 @@
 A step is: render the wrist camera, compute flow from the demo keyframe, correspondences + rigid fit, IK and
 Ruckig smoothing of the goal, then the physics ticks that execute it. The servo-check scene is used: a keyframe
 above the target shape and starts at random offsets (±4 cm, ±15°) that the servo works back from, so the mix of
-far (prior needed) and close steps is that of a real servo. "compute" is flow + fit + IK + smoothing.
+far (prior needed) and close steps is that of a servo from such starts; "compute_near" and "compute_far" split the
+steps by whether plain flow sufficed. "compute" is flow + fit (+ prior) + IK + smoothing.
 """
 from __future__ import annotations
 
@@ -88,7 +89,8 @@ def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) 
     frame = robot.render()
     view = DemoView(frame.rgb, frame.depth, env.foreground_mask(frame.segmentation, "target_shape"),
                     robot.camera.K.copy(), T_kf, env.spec_robot.camera.T_tcp_cam.copy())
-    t = {k: [] for k in ("render", "flow", "fit", "prior", "ik", "smoothing", "physics", "compute")}
+    t = {k: [] for k in ("render", "flow", "fit", "prior", "ik", "smoothing", "physics", "compute",
+                         "compute_near", "compute_far")}
     priors = 0
     for _ in range(trials):
         start = T_kf.copy()
@@ -115,11 +117,14 @@ def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) 
             t["flow"].append(a.timings.get("flow", 0.0))
             t["fit"].append(a.timings.get("fit", 0.0))
             t["prior"].append(a.timings.get("prior", 0.0))
-            priors += a.prior != "none"
+            priors += a.prior.split("+")[0] != "none"
             t["ik"].append(t3 - t2)
             t["smoothing"].append(t4 - t3)
             t["physics"].append(t5 - t4)
             t["compute"].append((t2 - t1) + (t4 - t2))
+            # Near: plain flow sufficed. Far: the flow needed a coarse prior (first steps from a far start).
+            far = a.prior.split("+")[0] in ("object", "scene")
+            t["compute_far" if far else "compute_near"].append((t2 - t1) + (t4 - t2))
             if a.loss < tcfg.threshold:
                 break
         if progress is not None:

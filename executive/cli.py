@@ -159,8 +159,15 @@ def cmd_servo_check(args) -> int:
 
     from robots.config import load_robot_spec
     load_robot_spec(args.robot)   # an unknown robot is a user error before any work
+    if args.flow not in ("dis", "raft", "oracle"):
+        raise CompservoError(f"unknown flow backend '{args.flow}'; choose one of: dis, raft, oracle")
+    if args.flow == "raft" and not args.raft_weights:
+        raise CompservoError("--flow raft needs --raft-weights PATH (a local torchvision RAFT state_dict; "
+                             "nothing is downloaded)")
+    if args.mode not in ("yaw", "6dof"):
+        raise CompservoError(f"unknown mode '{args.mode}'; choose one of: yaw, 6dof")
     cfg = ServoCheckConfig(trials=args.trials, seed=args.seed, flow=args.flow, mode=args.mode,
-                           iterations=args.iterations)
+                           iterations=args.iterations, raft_weights=args.raft_weights)
     with _progress(args.trials, f"servo-check {args.robot}") as bar:
         bar.unit = "trial"
         res = servo_check(args.robot, cfg, progress=bar)
@@ -188,7 +195,10 @@ def cmd_bench_servo(args) -> int:
     for name, r in res["presets"].items():
         parts = ", ".join(f"{k} {r[k]['median_ms']:.1f}" for k in ("flow", "fit", "prior", "ik", "smoothing")
                           if k in r)
-        lines.append(f"  {name}: compute median {r['compute']['median_ms']:.1f} ms (95th {r['compute']['p95_ms']:.1f}) "
+        near = r.get("compute_near", {}).get("median_ms", float("nan"))
+        far = r.get("compute_far", {}).get("median_ms", float("nan"))
+        lines.append(f"  {name}: compute median {r['compute']['median_ms']:.1f} ms (95th {r['compute']['p95_ms']:.1f}; "
+                     f"near steps {near:.1f}, far steps {far:.1f}) "
                      f"= {parts}; render {r['render']['median_ms']:.1f}, physics {r['physics']['median_ms']:.1f} ms; "
                      f"{r['steps']} steps, {r['steps_with_prior']} needed a prior")
     _emit(args, res, lines)
@@ -250,7 +260,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", default="iiwa", help=f"robot: {' or '.join(ROBOTS)} (default: iiwa)")
     p.add_argument("--trials", type=int, default=20, help="random starts (default: 20)")
     p.add_argument("--seed", type=int, default=0, help="scene and offset seed (default: 0)")
-    p.add_argument("--flow", default="dis", help="flow backend: dis (default) or raft (needs --raft-weights)")
+    p.add_argument("--flow", default="dis", help="flow backend: dis (default), raft (needs --raft-weights) or "
+                                                 "oracle (exact flow from sim ground truth, an ablation)")
+    p.add_argument("--raft-weights", default=None, help="local torchvision RAFT state_dict for --flow raft")
     p.add_argument("--mode", default="yaw", help="action mode: yaw (tool down, default) or 6dof")
     p.add_argument("--iterations", type=int, default=30, help="servo iterations per trial (default: 30)")
     p.add_argument("--trials-out", default=None, help="also write every trial's figures to this JSON file")

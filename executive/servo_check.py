@@ -26,7 +26,8 @@ KEYFRAME_CAMERA_HEIGHT = 0.22     # camera above the object's top face, metres
 class ServoCheckConfig:
     trials: int = 20
     seed: int = 0
-    flow: str = "dis"
+    flow: str = "dis"                 # "dis", "raft" (needs raft_weights) or "oracle" (sim ground truth, ablation)
+    raft_weights: str | None = None
     mode: str = "yaw"
     max_offset: float = 0.04
     max_yaw: float = np.deg2rad(15.0)
@@ -46,7 +47,9 @@ def _errors(T: np.ndarray, T_ref: np.ndarray) -> tuple[float, float]:
 
 def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     env = make_env("shape_sort", robot)
-    flow = make_flow(cfg.flow)
+    # The oracle reads both camera poses from the simulator, so it is built per step below.
+    flow = None if cfg.flow == "oracle" else make_flow(cfg.flow, **({"weights": cfg.raft_weights}
+                                                                    if cfg.flow == "raft" else {}))
     acfg = AlignmentConfig(mode=cfg.mode, seed=cfg.seed)
     tcfg = TrackingConfig()
     rng = np.random.default_rng(cfg.seed)
@@ -76,7 +79,10 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
             first, converged, it = None, False, 0
             for it in range(1, cfg.iterations + 1):
                 obs = env.robot.observe()
-                a = align(view, obs, flow, acfg)
+                step_flow = flow or make_flow("oracle", demo_depth=view.depth, K_demo=view.K,
+                                              T_world_cam_demo=T_kf @ view.T_tcp_cam, K_live=obs.intrinsics,
+                                              T_world_cam_live=obs.T_world_cam)
+                a = align(view, obs, step_flow, acfg)
                 if first is None:
                     first = _errors(a.T_world_tcp_goal, T_kf) if a.success else (float("inf"), float("inf"))
                 if not a.success:

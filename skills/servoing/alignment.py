@@ -49,6 +49,10 @@ class AlignmentConfig:
     # rotation). Above this rotation the flow is computed once more against the live image turned back by the
     # first estimate: a second look, not a second motion.
     refine_above_deg: float = 3.0
+    # Flow is only read inside the mask, so the plain attempt computes it on the mask's bounding box grown by this
+    # margin (pixels) in both images: about a third of the work for a shape seen from above. Motion beyond the
+    # margin fails that attempt, and the prior attempts then run on the whole image. 0 = always whole image.
+    flow_crop_margin: int = 40
     # Flow within a few pixels of the mask's outline is dragged along by the background (DIS works on 8 px
     # patches); on a rendered pair, eroding by 5 px raised the share of object pixels with < 1 px error from
     # about 0.5 to 0.85-0.99. Small masks are eroded less, so that `min_mask_pixels` remain.
@@ -90,7 +94,7 @@ class Alignment:
     n_points: int
     fit: RigidFit | None = None
     timings: dict[str, float] = field(default_factory=dict)
-    prior: str = "none"              # which motion prior the flow started from: none, object, scene, refine
+    prior: str = "none"              # the flow's motion prior: none, object or scene, "+refine" for a second look
     pixel_pairs: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  # inlier (demo, live) px
 
 
@@ -139,16 +143,16 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
 
     if config.prealign != "always":
         attempts.append(_align_once(view, mask, obs, flow, config, None, "none"))
+    prior_time = 0.0
     if config.prealign != "never" and not trusted():
         g0, g1 = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
         for name, estimate in (("object", lambda: object_similarity(g0, view.mask, g1)),
                                ("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1))):
             t = time.perf_counter()
             S = estimate()
-            dt = time.perf_counter() - t
+            prior_time += time.perf_counter() - t
             if S is not None:
                 attempts.append(_align_once(view, mask, obs, flow, config, S, name))
-                attempts[-1].timings["prior"] = dt
                 if trusted():
                     break
     if not attempts:
@@ -159,22 +163,40 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         S, _ = cv2.estimateAffinePartial2D(out.pixel_pairs[0].astype(np.float32),
                                            out.pixel_pairs[1].astype(np.float32), method=cv2.LMEDS)
         if S is not None:
-            refined = _align_once(view, mask, obs, flow, config, S, "refine")
+            refined = _align_once(view, mask, obs, flow, config, S, f"{out.prior}+refine")
             attempts.append(refined)
             if refined.success and refined.fit.inlier_ratio >= out.fit.inlier_ratio - 0.05:
                 out = refined
+    out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in ("flow", "fit")}
+    out.timings["prior"] = prior_time
     if len(attempts) > 1:
-        keys = {k for a in attempts for k in a.timings}
-        out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in keys}
         if not out.success:
             out.reason = "; ".join(f"{a.prior} prior: {a.reason}" for a in attempts)
+    return out
+
+
+def _cropped_flow(demo_rgb: np.ndarray, live_rgb: np.ndarray, mask: np.ndarray, flow: FlowBackend,
+                  margin: int) -> np.ndarray:
+    """Flow on the same window of both images (flow is unchanged by a common crop); NaN outside the window."""
+    ys, xs = np.nonzero(mask)
+    h, w = mask.shape
+    y0, y1 = max(int(ys.min()) - margin, 0), min(int(ys.max()) + margin + 1, h)
+    x0, x1 = max(int(xs.min()) - margin, 0), min(int(xs.max()) + margin + 1, w)
+    if (y1 - y0) * (x1 - x0) > 0.8 * h * w:
+        return flow.flow(demo_rgb, live_rgb)
+    out = np.full((h, w, 2), np.nan, dtype=np.float32)
+    out[y0:y1, x0:x1] = flow.flow(np.ascontiguousarray(demo_rgb[y0:y1, x0:x1]),
+                                  np.ascontiguousarray(live_rgb[y0:y1, x0:x1]))
     return out
 
 
 def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBackend, config: AlignmentConfig,
                 prior: np.ndarray | None, prior_name: str) -> Alignment:
     t0 = time.perf_counter()
-    uv = flow.flow(view.rgb, obs.rgb, prior=prior)
+    if prior is None and config.flow_crop_margin > 0:
+        uv = _cropped_flow(view.rgb, obs.rgb, view.mask, flow, config.flow_crop_margin)
+    else:
+        uv = flow.flow(view.rgb, obs.rgb, prior=prior)
     t1 = time.perf_counter()
     corr = correspondences(view.depth, mask, view.K, uv, obs.depth, obs.intrinsics,
                            max_points=config.max_points, rng=config.seed)

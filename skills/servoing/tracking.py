@@ -69,6 +69,7 @@ class PartResult:
     reason: str
     steps: int
     alignments: list[Alignment] = field(default_factory=list)
+    keyframe: str = ""            # where the part ended (the failing keyframe on FAILURE)
 
 
 def demo_view(demo: Demonstration, k: int) -> DemoView:
@@ -187,7 +188,7 @@ class PartServo:
             report = self.step()
         if report.status is Status.RUNNING:
             report = self._finish(Status.FAILURE, f"step limit {max_steps} reached")
-        return PartResult(report.status, report.reason, self.steps, self.alignments)
+        return PartResult(report.status, report.reason, self.steps, self.alignments, report.keyframe_name)
 
 
 def servo_part(robot: Robot, demo: Demonstration, part: Part, flow: FlowBackend,

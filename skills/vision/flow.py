@@ -71,7 +71,7 @@ _DIS_PRESETS = {
     "medium": cv2.DISOPTICAL_FLOW_PRESET_MEDIUM,
 }
 
-# Default chosen by measurement (python tests/vision/bench_vision.py): a rendered 256x256 pair (textured table +
+# Default chosen by measurement (python bench/vision_flow.py): a rendered 256x256 pair (textured table +
 # textured box, camera 0.3 m above; live view moved 5 mm, turned 2 deg, tilted 0.5 deg; ~8 px flow), one OpenCV
 # thread, median end-point error on the box (3 px inside its outline) against the oracle flow:
 #   ultrafast  0.35 px  0.6 ms  |  fast  0.25 px  1.1 ms  |  medium  0.10 px  6 ms

@@ -72,31 +72,42 @@ def _template(grey: np.ndarray, mask: np.ndarray, pad: int = 2):
     return grey[y0:y1, x0:x1], (mask[y0:y1, x0:x1].astype(np.uint8) * 255), (x0, y0)
 
 
-def _best_match(live: np.ndarray, templ: np.ndarray, tmask: np.ndarray, angles):
+def _best_match(live: np.ndarray, templ: np.ndarray, tmask: np.ndarray, angles,
+                centre_hint: np.ndarray | None = None, radius: int = 6):
     """(ncc, angle, S) of the best rotated-template match; S maps template-image pixels to live pixels.
 
     The live image is padded by half the template on every side, so that a template that left the view in
     part (a large fixture near the border) can still be placed; padding is constant grey and scores low.
+    With `centre_hint` (live pixel of the template's centre) only ±`radius` pixels around it are searched.
     """
     h, w = templ.shape
     side = int(np.ceil(np.hypot(h, w))) + 2
     c = ((w - 1) / 2, (h - 1) / 2)
     pad = side // 2
     live = cv2.copyMakeBorder(live, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=int(live.mean()))
+    H, W = live.shape
     best = (-np.inf, 0.0, None)
     for a in angles:
         R = cv2.getRotationMatrix2D(c, float(a), 1.0)
         R[:, 2] += [(side - w) / 2, (side - h) / 2]
         tr = cv2.warpAffine(templ, R, (side, side))
         mr = cv2.warpAffine(tmask, R, (side, side), flags=cv2.INTER_NEAREST)
-        if side > live.shape[0] or side > live.shape[1] or not mr.any():
+        if side > H or side > W or not mr.any():
             continue
-        res = cv2.matchTemplate(live, tr, cv2.TM_CCOEFF_NORMED, mask=mr)
+        x0 = y0 = 0
+        region = live
+        if centre_hint is not None:
+            # Expected top-left of the rotated canvas (padded coordinates): hint minus where R puts the centre.
+            ex = centre_hint - R @ np.array([c[0], c[1], 1.0]) + pad
+            x0 = int(np.clip(round(ex[0]) - radius, 0, W - side))
+            y0 = int(np.clip(round(ex[1]) - radius, 0, H - side))
+            region = live[y0:min(y0 + side + 2 * radius, H), x0:min(x0 + side + 2 * radius, W)]
+        res = cv2.matchTemplate(region, tr, cv2.TM_CCOEFF_NORMED, mask=mr)
         res[~np.isfinite(res)] = -1.0
         _, ncc, _, loc = cv2.minMaxLoc(res)
         if ncc > best[0]:
             S = R.copy()
-            S[:, 2] += np.asarray(loc, dtype=float) - pad
+            S[:, 2] += np.array([loc[0] + x0, loc[1] + y0], dtype=float) - pad
             best = (ncc, float(a), S)
     return best
 
@@ -115,13 +126,17 @@ def object_similarity(demo_grey: np.ndarray, demo_mask: np.ndarray, live_grey: n
     side = np.hypot(np.ptp(ys) + 5, np.ptp(xs) + 5) + 2
     f = min(0.5, 64.0 / side) if side > 128 else 0.5
     small = lambda img: cv2.resize(img, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)  # noqa: E731
-    t_small, m_small, _ = _template(small(demo_grey), small(demo_mask.astype(np.uint8)) > 0)
-    ncc, angle, _ = _best_match(small(live_grey), t_small, m_small,
-                                np.arange(-max_angle_deg, max_angle_deg + 1e-6, 4))
+    t_small, m_small, (sx0, sy0) = _template(small(demo_grey), small(demo_mask.astype(np.uint8)) > 0)
+    ncc, angle, S_small = _best_match(small(live_grey), t_small, m_small,
+                                      np.arange(-max_angle_deg, max_angle_deg + 1e-6, 4))
     if not ncc > _MIN_NCC:
         return None
     templ, tmask, (x0, y0) = _template(demo_grey, demo_mask)
-    ncc, angle, S_t = _best_match(live_grey, templ, tmask, np.arange(angle - 2, angle + 2 + 1e-6, 1))
+    # Where the coarse match put the object's centre, in full-resolution live pixels: search only around it.
+    c_small = np.array([(t_small.shape[1] - 1) / 2, (t_small.shape[0] - 1) / 2, 1.0])
+    hint = (S_small @ c_small) / f
+    ncc, angle, S_t = _best_match(live_grey, templ, tmask, np.arange(angle - 2, angle + 2 + 1e-6, 1),
+                                  centre_hint=hint, radius=int(np.ceil(2 / f)) + 4)
     # A template larger than the image cannot be searched at full resolution: stay with the coarse result.
     if S_t is None or not ncc > _MIN_NCC:
         return None

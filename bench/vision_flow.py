@@ -1,6 +1,6 @@
 """Speed/accuracy figures for skills/vision (not a test): DIS presets against the oracle, correspondences, RANSAC.
 
-Run:  python tests/vision/bench_vision.py   (one OpenCV thread, as quoted in skills/vision/flow.py)
+Run:  python bench/vision_flow.py   (one OpenCV thread, as quoted in skills/vision/flow.py)
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# The rendered pair is built by the test helper of tests/vision.
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests" / "vision"))
 
 from vision_scene import object_epe, render_pair  # noqa: E402
 
