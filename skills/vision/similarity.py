@@ -1,0 +1,70 @@
+"""Similarity between a query frame and demo frames: one interface, several functions.
+
+`score(query, candidates, masks) -> (N,) scores in [0, 1]`, higher = more similar, computed on each candidate's
+(demo-side) mask and batched over candidates. The functions are stateless and deterministic for a given seed.
+Every function has a `key()` naming it and its parameters, so cached graph edges know what computed them.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from robots.errors import CompservoError
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A wrist-camera view: RGB, metric depth (0 = invalid) and the intrinsics it was taken with."""
+    rgb: np.ndarray              # (H, W, 3) uint8
+    depth: np.ndarray | None     # (H, W) float32 metres, or None where a function does not need it
+    K: np.ndarray | None         # (3, 3) float64
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.rgb.shape[:2]
+
+
+@runtime_checkable
+class Similarity(Protocol):
+    name: str
+
+    def key(self) -> str:
+        """Name and parameters, e.g. "fs(k=0.5,flow=dis-medium,scale=...)": the cache key of its edge weights."""
+
+    def score(self, query: Frame, candidates: Sequence[Frame], masks: Sequence[np.ndarray]) -> np.ndarray:
+        """(len(candidates),) float64 in [0, 1]."""
+
+
+def check_inputs(query: Frame, candidates: Sequence[Frame], masks: Sequence[np.ndarray], name: str) -> None:
+    """Shared argument checks: sizes agree, one non-empty mask per candidate."""
+    if len(candidates) != len(masks):
+        raise CompservoError(f"{name}: {len(candidates)} candidate frames but {len(masks)} masks")
+    h, w = query.size
+    for i, (c, m) in enumerate(zip(candidates, masks)):
+        if c.size != (h, w):
+            raise CompservoError(f"{name}: candidate {i} is {c.size[1]}x{c.size[0]} but the query is {w}x{h}; "
+                                 f"images must have the same size")
+        if m.shape != (h, w):
+            raise CompservoError(f"{name}: mask {i} is {m.shape[1]}x{m.shape[0]}, expected {w}x{h}")
+        if not np.any(m):
+            raise CompservoError(f"{name}: mask {i} is empty; a similarity needs the demo object's pixels")
+
+
+SIMILARITIES = ("fs", "keypoints", "vinn")
+
+
+def make_similarity(name: str, **kwargs) -> Similarity:
+    """A similarity function by name: "fs", "keypoints" or "vinn" (needs encoder=path)."""
+    if name == "fs":
+        from skills.vision.sim_flow import FlowSimilarity
+        return FlowSimilarity(**kwargs)
+    if name == "keypoints":
+        from skills.vision.sim_keypoints import KeypointSimilarity
+        return KeypointSimilarity(**kwargs)
+    if name == "vinn":
+        from skills.vision.sim_embedding import EmbeddingSimilarity
+        return EmbeddingSimilarity(**kwargs)
+    raise CompservoError(f"unknown similarity '{name}'; choose one of: {', '.join(SIMILARITIES)}")
