@@ -1,0 +1,80 @@
+"""Edge-weight cache: similarity scores of frame pairs, kept in an HDF5 file beside the bank.
+
+A pair is keyed by the similarity's `key()` (its name and parameters, an encoder's hash included) and content
+hashes of the two frames (the query's RGB; the candidate's RGB and mask), so a cached score is only reused for
+exactly the same inputs: adding demos computes only the pairs that involve them, and a changed parameter or a
+re-recorded demo is simply a miss. Writes are atomic (temp file + rename).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from robots.errors import CompservoError
+
+CACHE_FILE = "graph_cache.h5"
+
+
+def frame_hash(rgb: np.ndarray, mask: np.ndarray | None = None) -> str:
+    h = hashlib.sha1(np.ascontiguousarray(rgb).tobytes())
+    if mask is not None:
+        h.update(np.packbits(np.ascontiguousarray(mask, dtype=bool)).tobytes())
+    return h.hexdigest()[:16]
+
+
+class EdgeCache:
+    def __init__(self, path: str | Path | None):
+        self.path = Path(path) if path is not None else None
+        self._scores: dict[str, float] = {}
+        self._dirty = False
+        self.hits = self.misses = 0
+        if self.path is not None and self.path.exists():
+            self._load()
+
+    def _load(self) -> None:
+        try:
+            with h5py.File(self.path, "r") as f:
+                keys = [k.decode() if isinstance(k, bytes) else k for k in f["keys"][()]]
+                self._scores = dict(zip(keys, f["scores"][()].tolist()))
+        except (OSError, KeyError, ValueError):
+            # A damaged cache is only lost work: start over rather than fail the planner.
+            self._scores = {}
+
+    @staticmethod
+    def pair_key(similarity_key: str, query_hash: str, candidate_hash: str) -> str:
+        return f"{similarity_key}|{query_hash}|{candidate_hash}"
+
+    def get(self, key: str) -> float | None:
+        v = self._scores.get(key)
+        if v is None:
+            self.misses += 1
+        else:
+            self.hits += 1
+        return v
+
+    def put(self, key: str, score: float) -> None:
+        self._scores[key] = float(score)
+        self._dirty = True
+
+    def __len__(self) -> int:
+        return len(self._scores)
+
+    def save(self) -> None:
+        if self.path is None or not self._dirty:
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f".tmp-{os.getpid()}-{self.path.name}")
+        try:
+            with h5py.File(tmp, "w") as f:
+                keys = list(self._scores)
+                f.create_dataset("keys", data=np.array(keys, dtype=h5py.string_dtype()))
+                f.create_dataset("scores", data=np.array([self._scores[k] for k in keys], dtype=np.float64))
+            os.replace(tmp, self.path)
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            raise CompservoError(f"could not write the edge cache {self.path}: {e}") from None
+        self._dirty = False

@@ -1,0 +1,242 @@
+"""The demonstration graph: parts as nodes, edges weighted by how alike one part's end and the next one's start look.
+
+Nodes are the parts of a partition (1, 2 or 3 parts per demo), grouped into layers by a skill sequence such as
+locate → grasp → insert; any part of any demo (also of another task) may fill a layer whose skills it carries.
+Edge i → j (consecutive layers) has the weight sim(end frame of i, start frame of j) on j's mask, cached beside
+the bank. A query attaches the live frame to every first-layer start and the goal frame (or a goal-less sink) to
+every last-layer end, and finds the cheapest path exactly by dynamic programming over the layers:
+cost = Σ −log(score) (product of pseudo-probabilities, the default) or Σ (1 − score) (the inverted sum).
+Without skill labels (`skills="any"`) every end → start pair is an edge and the path is found with Dijkstra.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from robots.errors import CompservoError
+from skills.memory import Demonstration, Part, partition, skill_sequence
+from skills.planning.cache import EdgeCache, frame_hash
+from skills.vision.similarity import Frame, Similarity
+
+COMBINERS = ("product", "inverted_sum")
+_MIN_SCORE = 1e-9
+
+
+def edge_cost(scores: np.ndarray, combiner: str) -> np.ndarray:
+    s = np.clip(np.asarray(scores, dtype=np.float64), 0.0, 1.0)
+    if combiner == "product":
+        return -np.log(np.maximum(s, _MIN_SCORE))
+    if combiner == "inverted_sum":
+        return 1.0 - s
+    raise CompservoError(f"unknown path combiner '{combiner}'; choose one of: {', '.join(COMBINERS)}")
+
+
+@dataclass(frozen=True)
+class Node:
+    demo_id: str
+    part: Part
+    start_kf: int        # keyframe whose frame and mask stand for the part's start
+    end_kf: int          # keyframe whose frame (and mask, towards a goal) stands for the part's end
+
+    @property
+    def key(self) -> str:
+        return f"{self.demo_id}/{self.part.index}"
+
+
+@dataclass
+class Plan:
+    nodes: list[Node]
+    scores: list[float]              # score of the edge into each node (live -> first, then part -> part)
+    goal_score: float | None         # last part's end vs the goal frame (None: goal-less sink)
+    cost: float
+    combiner: str
+    alternatives: list[tuple[Node, float]] = field(default_factory=list)   # other first parts, by best cost
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def parts(self) -> list[Part]:
+        return [n.part for n in self.nodes]
+
+    def to_json(self) -> dict:
+        return {"parts": [{"demo_id": n.demo_id, "part": n.part.index, "skills": list(n.part.skills),
+                           "keyframes": [n.part.start, n.part.end], "score_in": s}
+                          for n, s in zip(self.nodes, self.scores)],
+                "goal_score": self.goal_score, "cost": self.cost, "combiner": self.combiner,
+                "alternatives": [{"demo_id": n.demo_id, "part": n.part.index, "cost": c} for n, c in self.alternatives],
+                "timings_ms": {k: round(v * 1e3, 3) for k, v in self.timings.items()}}
+
+
+def _masked_keyframe(demo: Demonstration, first: int, last: int, step: int) -> int:
+    """First keyframe from `first` towards `last` with a non-empty mask (similarities need the demo object)."""
+    for k in range(first, last + step, step):
+        if demo.keyframes[k].mask.any():
+            return k
+    raise CompservoError(f"part keyframes {first}..{last} all have empty masks; the part cannot be compared")
+
+
+class DemoGraph:
+    def __init__(self, demos: Mapping[str, Demonstration], parts: int, similarity: Similarity,
+                 skills: Sequence[tuple[str, ...]] | str | None = None, cache_path=None, progress=None):
+        if not demos:
+            raise CompservoError("the demonstration graph needs at least one demo")
+        self.demos = dict(demos)
+        self.similarity = similarity
+        self.partition = parts
+        self.cache = EdgeCache(cache_path)
+        nodes = []
+        for demo_id, demo in self.demos.items():
+            for p in partition(demo, demo_id, parts):
+                nodes.append(Node(demo_id, p, _masked_keyframe(demo, p.start, p.end, 1),
+                                  _masked_keyframe(demo, p.end, p.start, -1)))
+        self.labelled = skills != "any"
+        if skills is None:
+            tasks = sorted({d.task for d in self.demos.values()})
+            if len(tasks) > 1:
+                raise CompservoError(f"demos of several tasks ({', '.join(tasks)}): name the skill sequence")
+            skills = skill_sequence(tasks[0], parts)
+        t0 = time.perf_counter()
+        if self.labelled:
+            self.skills = [tuple(s) for s in skills]
+            self.layers = [[n for n in nodes if n.part.skills == s] for s in self.skills]
+            for s, layer in zip(self.skills, self.layers):
+                if not layer:
+                    raise CompservoError(f"no part in the bank carries the skill(s) {'+'.join(s)} for a "
+                                         f"{parts}-part partition")
+            self.edges = [self._scores([a for a in self.layers[l]], self.layers[l + 1], progress)
+                          for l in range(len(self.layers) - 1)]
+        else:
+            self.skills, self.layers = [], [nodes]
+            self.edges = [self._scores(nodes, nodes, progress)]
+        self.cache.save()
+        self.build_seconds = time.perf_counter() - t0
+
+    # --- frames and scores ----------------------------------------------------------------------------------
+    def frame(self, demo_id: str, k: int) -> Frame:
+        d = self.demos[demo_id]
+        kf = d.keyframes[k]
+        return Frame(kf.rgb, kf.depth, d.intrinsics)
+
+    def mask(self, demo_id: str, k: int) -> np.ndarray:
+        return self.demos[demo_id].keyframes[k].mask
+
+    def _scores(self, sources: list[Node], targets: list[Node], progress=None) -> np.ndarray:
+        """Edge scores (len(sources), len(targets)): source end frame vs target start frame on its mask."""
+        key = self.similarity.key()
+        t_hash = [frame_hash(self.frame(n.demo_id, n.start_kf).rgb, self.mask(n.demo_id, n.start_kf)) for n in targets]
+        out = np.zeros((len(sources), len(targets)))
+        for i, src in enumerate(sources):
+            q = self.frame(src.demo_id, src.end_kf)
+            q_hash = frame_hash(q.rgb)
+            todo = []
+            for j, tgt in enumerate(targets):
+                v = self.cache.get(EdgeCache.pair_key(key, q_hash, t_hash[j]))
+                if v is None:
+                    todo.append(j)
+                else:
+                    out[i, j] = v
+            if todo:
+                cands = [self.frame(targets[j].demo_id, targets[j].start_kf) for j in todo]
+                masks = [self.mask(targets[j].demo_id, targets[j].start_kf) for j in todo]
+                s = self.similarity.score(q, cands, masks)
+                for j, v in zip(todo, s):
+                    out[i, j] = v
+                    self.cache.put(EdgeCache.pair_key(key, q_hash, t_hash[j]), float(v))
+            if progress is not None:
+                progress.update(1)
+        return out
+
+    def n_edge_rows(self) -> int:
+        """Similarity calls the edge build makes (for progress bars): one per source node."""
+        return sum(len(l) for l in self.layers[:-1]) if self.labelled else len(self.layers[0])
+
+    def _attach(self, query: Frame, nodes: list[Node], at_start: bool) -> np.ndarray:
+        kfs = [n.start_kf if at_start else n.end_kf for n in nodes]
+        cands = [self.frame(n.demo_id, k) for n, k in zip(nodes, kfs)]
+        masks = [self.mask(n.demo_id, k) for n, k in zip(nodes, kfs)]
+        return self.similarity.score(query, cands, masks)
+
+    # --- queries --------------------------------------------------------------------------------------------
+    def plan(self, live: Frame, goal: Frame | None = None, start_layer: int = 0, exclude: Iterable[str] = (),
+             combiner: str = "product") -> Plan:
+        """Cheapest path from the live frame through layers start_layer.. to the goal (or the sink).
+
+        `exclude` holds node keys ("demo_id/part_index") that failed before and must not be chosen again.
+        """
+        edge_cost(np.zeros(1), combiner)   # validates the combiner name
+        if not self.labelled:
+            return self._plan_any(live, goal, set(exclude), combiner)
+        if not 0 <= start_layer < len(self.layers):
+            raise CompservoError(f"start layer {start_layer} out of range: the graph has {len(self.layers)} layers")
+        excluded = set(exclude)
+        t0 = time.perf_counter()
+        layers = self.layers[start_layer:]
+        first = layers[0]
+        c0 = edge_cost(self._attach(live, first, at_start=True), combiner)
+        live_scores = np.exp(-c0) if combiner == "product" else 1.0 - c0
+        t1 = time.perf_counter()
+        g_last = np.zeros(len(layers[-1]))
+        goal_scores = None
+        if goal is not None:
+            goal_scores = self._attach(goal, layers[-1], at_start=False)
+            g_last = edge_cost(goal_scores, combiner)
+        t2 = time.perf_counter()
+        # Backward DP: cost-to-go from each node of each layer, with argmin successors.
+        blocked = [np.array([n.key in excluded for n in layer]) for layer in layers]
+        go = g_last + np.where(blocked[-1], np.inf, 0.0)
+        succ: list[np.ndarray] = []
+        for l in range(len(layers) - 2, -1, -1):
+            W = edge_cost(self.edges[start_layer + l], combiner) + go[None, :]
+            j = np.argmin(W, axis=1)
+            succ.insert(0, j)
+            go = W[np.arange(len(j)), j] + np.where(blocked[l], np.inf, 0.0)
+        total = c0 + go
+        order = np.argsort(total, kind="stable")
+        best = int(order[0])
+        if not np.isfinite(total[best]):
+            raise CompservoError("every path through the graph uses an excluded part; nothing left to try")
+        idx = [best]
+        for l in range(len(layers) - 1):
+            idx.append(int(succ[l][idx[-1]]))
+        nodes = [layers[l][i] for l, i in enumerate(idx)]
+        scores = [float(live_scores[best])] + [float(self.edges[start_layer + l][idx[l], idx[l + 1]])
+                                              for l in range(len(layers) - 1)]
+        alternatives = [(first[i], float(total[i])) for i in order[1:] if np.isfinite(total[i])]
+        t3 = time.perf_counter()
+        return Plan(nodes, scores, None if goal_scores is None else float(goal_scores[idx[-1]]), float(total[best]),
+                    combiner, alternatives, {"live_scoring": t1 - t0, "goal_scoring": t2 - t1, "path": t3 - t2})
+
+    def _plan_any(self, live: Frame, goal: Frame | None, excluded: set[str], combiner: str) -> Plan:
+        """Unlabelled graph: Dijkstra from the live frame over every part to the goal (or the sink)."""
+        t0 = time.perf_counter()
+        nodes = self.layers[0]
+        n = len(nodes)
+        live_s = self._attach(live, nodes, at_start=True)
+        goal_s = self._attach(goal, nodes, at_start=False) if goal is not None else np.ones(n)
+        ok = np.array([nd.key not in excluded for nd in nodes])
+        C = np.full((n + 2, n + 2), np.inf)
+        C[0, 1:n + 1] = np.where(ok, edge_cost(live_s, combiner), np.inf)
+        inner = edge_cost(self.edges[0], combiner)
+        inner[~ok, :] = np.inf
+        inner[:, ~ok] = np.inf
+        np.fill_diagonal(inner, np.inf)
+        C[1:n + 1, 1:n + 1] = inner
+        C[1:n + 1, n + 1] = np.where(ok, edge_cost(goal_s, combiner) if goal is not None else 0.0, np.inf)
+        # csgraph treats 0 as "no edge": shift by a tiny epsilon so zero-cost edges survive.
+        finite = np.isfinite(C)
+        M = csr_matrix(np.where(finite, C + 1e-12, 0.0))
+        dist, pred = dijkstra(M, directed=True, indices=0, return_predecessors=True)
+        if not np.isfinite(dist[n + 1]):
+            raise CompservoError("no path through the graph (every part excluded?)")
+        path, v = [], pred[n + 1]
+        while v > 0:
+            path.insert(0, v - 1)
+            v = pred[v]
+        chosen = [nodes[i] for i in path]
+        scores = [float(live_s[path[0]])] + [float(self.edges[0][a, b]) for a, b in zip(path, path[1:])]
+        return Plan(chosen, scores, float(goal_s[path[-1]]) if goal is not None else None, float(dist[n + 1]),
+                    combiner, [], {"path": time.perf_counter() - t0})
