@@ -36,6 +36,29 @@ def edge_cost(scores: np.ndarray, combiner: str) -> np.ndarray:
     raise CompservoError(f"unknown path combiner '{combiner}'; choose one of: {', '.join(COMBINERS)}")
 
 
+def best_layered_path(first: np.ndarray, edges: Sequence[np.ndarray], last: np.ndarray
+                      ) -> tuple[list[int], float, np.ndarray]:
+    """Exact cheapest path through layers by backward dynamic programming, O(Σ n_l·n_(l+1)).
+
+    first: (n_0,) costs into layer 0; edges[l]: (n_l, n_(l+1)) costs; last: (n_L,) costs out of the last layer
+    (inf blocks a node). Returns the node index per layer, the total cost, and the best total through each
+    first-layer node (for ranking alternatives).
+    """
+    go = np.asarray(last, dtype=np.float64)
+    succ: list[np.ndarray] = []
+    for E in reversed(edges):
+        W = np.asarray(E, dtype=np.float64) + go[None, :]
+        j = np.argmin(W, axis=1)
+        succ.insert(0, j)
+        go = W[np.arange(len(j)), j]
+    totals = np.asarray(first, dtype=np.float64) + go
+    best = int(np.argmin(totals))
+    idx = [best]
+    for j in succ:
+        idx.append(int(j[idx[-1]]))
+    return idx, float(totals[best]), totals
+
+
 @dataclass(frozen=True)
 class Node:
     demo_id: str
@@ -176,8 +199,8 @@ class DemoGraph:
         t0 = time.perf_counter()
         layers = self.layers[start_layer:]
         first = layers[0]
-        c0 = edge_cost(self._attach(live, first, at_start=True), combiner)
-        live_scores = np.exp(-c0) if combiner == "product" else 1.0 - c0
+        live_scores = self._attach(live, first, at_start=True)
+        c0 = edge_cost(live_scores, combiner)
         t1 = time.perf_counter()
         g_last = np.zeros(len(layers[-1]))
         goal_scores = None
@@ -185,29 +208,21 @@ class DemoGraph:
             goal_scores = self._attach(goal, layers[-1], at_start=False)
             g_last = edge_cost(goal_scores, combiner)
         t2 = time.perf_counter()
-        # Backward DP: cost-to-go from each node of each layer, with argmin successors.
-        blocked = [np.array([n.key in excluded for n in layer]) for layer in layers]
-        go = g_last + np.where(blocked[-1], np.inf, 0.0)
-        succ: list[np.ndarray] = []
-        for l in range(len(layers) - 2, -1, -1):
-            W = edge_cost(self.edges[start_layer + l], combiner) + go[None, :]
-            j = np.argmin(W, axis=1)
-            succ.insert(0, j)
-            go = W[np.arange(len(j)), j] + np.where(blocked[l], np.inf, 0.0)
-        total = c0 + go
-        order = np.argsort(total, kind="stable")
-        best = int(order[0])
-        if not np.isfinite(total[best]):
+        # Excluded nodes are blocked by an infinite cost on the way into them.
+        block = [np.where([n.key in excluded for n in layer], np.inf, 0.0) for layer in layers]
+        edges = [edge_cost(self.edges[start_layer + l], combiner) + block[l + 1][None, :]
+                 for l in range(len(layers) - 1)]
+        idx, cost, total = best_layered_path(c0 + block[0], edges, g_last)
+        if not np.isfinite(cost):
             raise CompservoError("every path through the graph uses an excluded part; nothing left to try")
-        idx = [best]
-        for l in range(len(layers) - 1):
-            idx.append(int(succ[l][idx[-1]]))
+        order = np.argsort(total, kind="stable")
+        best = idx[0]
         nodes = [layers[l][i] for l, i in enumerate(idx)]
         scores = [float(live_scores[best])] + [float(self.edges[start_layer + l][idx[l], idx[l + 1]])
                                               for l in range(len(layers) - 1)]
         alternatives = [(first[i], float(total[i])) for i in order[1:] if np.isfinite(total[i])]
         t3 = time.perf_counter()
-        return Plan(nodes, scores, None if goal_scores is None else float(goal_scores[idx[-1]]), float(total[best]),
+        return Plan(nodes, scores, None if goal_scores is None else float(goal_scores[idx[-1]]), cost,
                     combiner, alternatives, {"live_scoring": t1 - t0, "goal_scoring": t2 - t1, "path": t3 - t2})
 
     def _plan_any(self, live: Frame, goal: Frame | None, excluded: set[str], combiner: str) -> Plan:
