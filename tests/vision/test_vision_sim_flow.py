@@ -1,0 +1,67 @@
+"""FS, the flow-based similarity, on rendered frames of the shape-sort scene."""
+import numpy as np
+import pytest
+
+from robots.errors import CompservoError
+from robots.sim.scenes import make_env, yaw_of
+from skills.vision.sim_flow import FlowSimilarity
+from skills.vision.similarity import Frame, make_similarity
+
+
+@pytest.fixture(scope="module")
+def shifted_views():
+    """The home view with the shape at growing offsets from the first one: (frames, masks)."""
+    env = make_env("shape_sort", "iiwa")
+    try:
+        env.reset(seed=0)
+        T = env.object_pose()
+        frames, masks = [], []
+        for dx, dyaw in [(0, 0), (0.005, 2), (0.01, 5), (0.02, 10), (0.04, 30)]:
+            env.reset(seed=0, options={"target_pose": (T[0, 3] + dx, T[1, 3] - dx / 2, yaw_of(T) + np.deg2rad(dyaw))})
+            f = env.robot.render()
+            frames.append(Frame(f.rgb, f.depth, env.robot.camera.K.copy()))
+            masks.append(env.foreground_mask(f.segmentation, "target_shape"))
+        return frames, masks
+    finally:
+        env.close()
+
+
+def test_scores_fall_with_the_offset(shifted_views):
+    frames, masks = shifted_views
+    s = make_similarity("fs").score(frames[0], frames, masks)
+    assert s[0] > 0.95
+    assert np.all(np.diff(s) < 0), s
+    assert np.all((s >= 0) & (s <= 1))
+
+
+def test_one_fixed_normalisation_makes_sets_comparable(shifted_views):
+    frames, masks = shifted_views
+    fs = FlowSimilarity()
+    together = fs.score(frames[0], frames, masks)
+    alone = [fs.score(frames[0], [f], [m])[0] for f, m in zip(frames, masks)]
+    np.testing.assert_allclose(together, alone, rtol=1e-9)
+    d = fs.distances(frames[0], frames[:2], masks[:2])
+    np.testing.assert_allclose(np.exp(-d / fs.scale), together[:2])
+    assert fs.score(frames[0], frames, masks).tolist() == together.tolist()     # deterministic
+
+
+def test_k_weights_the_flow_term(shifted_views):
+    frames, masks = shifted_views
+    d0 = FlowSimilarity(k=0.0).distances(frames[0], frames[3:4], masks[3:4])
+    d1 = FlowSimilarity(k=1.0).distances(frames[0], frames[3:4], masks[3:4])
+    assert d1[0] > d0[0]
+    assert "k=1" in FlowSimilarity(k=1.0).key() and FlowSimilarity().key() != FlowSimilarity(k=1.0).key()
+
+
+def test_bad_inputs_are_named(shifted_views):
+    frames, masks = shifted_views
+    fs = FlowSimilarity()
+    with pytest.raises(CompservoError, match="mask 0 is empty"):
+        fs.score(frames[0], frames[:1], [np.zeros_like(masks[0])])
+    small = Frame(frames[1].rgb[:128], None, None)
+    with pytest.raises(CompservoError, match="same size"):
+        fs.score(frames[0], [small], [masks[0][:128]])
+    with pytest.raises(CompservoError, match="2 candidate frames but 1 masks"):
+        fs.score(frames[0], frames[:2], masks[:1])
+    with pytest.raises(CompservoError, match="unknown similarity"):
+        make_similarity("sift")
