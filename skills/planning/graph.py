@@ -14,6 +14,7 @@ import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -94,6 +95,14 @@ class Plan:
                 "timings_ms": {k: round(v * 1e3, 3) for k, v in self.timings.items()}}
 
 
+def _thumbnail(rgb: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    y0, y1, x0, x1 = box
+    g = cv2.resize(cv2.cvtColor(np.ascontiguousarray(rgb[y0:y1, x0:x1]), cv2.COLOR_RGB2GRAY), (16, 16),
+                   interpolation=cv2.INTER_AREA).astype(np.float64).ravel()
+    g -= g.mean()
+    return g / (np.linalg.norm(g) + 1e-9)
+
+
 def _masked_keyframe(demo: Demonstration, first: int, last: int, step: int) -> int:
     """First keyframe from `first` towards `last` with a non-empty mask (similarities need the demo object)."""
     for k in range(first, last + step, step):
@@ -104,7 +113,9 @@ def _masked_keyframe(demo: Demonstration, first: int, last: int, step: int) -> i
 
 class DemoGraph:
     def __init__(self, demos: Mapping[str, Demonstration], parts: int, similarity: Similarity,
-                 skills: Sequence[tuple[str, ...]] | str | None = None, cache_path=None, progress=None):
+                 skills: Sequence[tuple[str, ...]] | str | None = None, cache_path=None, progress=None,
+                 edges: Sequence[np.ndarray] | None = None):
+        """`edges` (scores per consecutive layer pair) skips the edge build: for synthetic scale tests."""
         if not demos:
             raise CompservoError("the demonstration graph needs at least one demo")
         self.demos = dict(demos)
@@ -130,13 +141,20 @@ class DemoGraph:
                 if not layer:
                     raise CompservoError(f"no part in the bank carries the skill(s) {'+'.join(s)} for a "
                                          f"{parts}-part partition")
-            self.edges = [self._scores([a for a in self.layers[l]], self.layers[l + 1], progress)
-                          for l in range(len(self.layers) - 1)]
+            if edges is not None:
+                self.edges = [np.asarray(e, dtype=np.float64) for e in edges]
+                want = [(len(a), len(b)) for a, b in zip(self.layers, self.layers[1:])]
+                if [e.shape for e in self.edges] != want:
+                    raise CompservoError(f"given edge matrices {[e.shape for e in self.edges]} do not fit the layers {want}")
+            else:
+                self.edges = [self._scores(self.layers[l], self.layers[l + 1], progress)
+                              for l in range(len(self.layers) - 1)]
         else:
             self.skills, self.layers = [], [nodes]
             self.edges = [self._scores(nodes, nodes, progress)]
         self.cache.save()
         self.build_seconds = time.perf_counter() - t0
+        self._thumbs: dict[tuple[str, int], tuple[tuple[int, int, int, int], np.ndarray]] = {}
 
     # --- frames and scores ----------------------------------------------------------------------------------
     def frame(self, demo_id: str, k: int) -> Frame:
@@ -177,18 +195,40 @@ class DemoGraph:
         """Similarity calls the edge build makes (for progress bars): one per source node."""
         return sum(len(l) for l in self.layers[:-1]) if self.labelled else len(self.layers[0])
 
-    def _attach(self, query: Frame, nodes: list[Node], at_start: bool) -> np.ndarray:
+    def _attach(self, query: Frame, nodes: list[Node], at_start: bool, shortlist: int | None = None) -> np.ndarray:
+        """Scores of the query against the nodes' start (or end) frames on their masks.
+
+        With `shortlist`, a cheap descriptor first ranks all nodes and the similarity scores only the best
+        `shortlist` of them (the rest score 0): coarse-to-fine for large banks.
+        """
         kfs = [n.start_kf if at_start else n.end_kf for n in nodes]
-        cands = [self.frame(n.demo_id, k) for n, k in zip(nodes, kfs)]
-        masks = [self.mask(n.demo_id, k) for n, k in zip(nodes, kfs)]
-        return self.similarity.score(query, cands, masks)
+        chosen = range(len(nodes))
+        out = np.zeros(len(nodes))
+        if shortlist is not None and len(nodes) > shortlist:
+            coarse = np.array([self._thumbnail_score(query, n.demo_id, k) for n, k in zip(nodes, kfs)])
+            chosen = np.argsort(-coarse, kind="stable")[:shortlist]
+        cands = [self.frame(nodes[i].demo_id, kfs[i]) for i in chosen]
+        masks = [self.mask(nodes[i].demo_id, kfs[i]) for i in chosen]
+        out[list(chosen)] = self.similarity.score(query, cands, masks)
+        return out
+
+    def _thumbnail_score(self, query: Frame, demo_id: str, k: int) -> float:
+        """Normalised correlation of 16×16 grey thumbnails of the demo mask's window in both frames."""
+        key = (demo_id, k)
+        if key not in self._thumbs:
+            ys, xs = np.nonzero(self.mask(demo_id, k))
+            box = (int(ys.min()), int(ys.max()) + 1, int(xs.min()), int(xs.max()) + 1)
+            self._thumbs[key] = (box, _thumbnail(self.frame(demo_id, k).rgb, box))
+        box, t = self._thumbs[key]
+        return float(t @ _thumbnail(query.rgb, box))
 
     # --- queries --------------------------------------------------------------------------------------------
     def plan(self, live: Frame, goal: Frame | None = None, start_layer: int = 0, exclude: Iterable[str] = (),
-             combiner: str = "product") -> Plan:
+             combiner: str = "product", shortlist: int | None = None) -> Plan:
         """Cheapest path from the live frame through layers start_layer.. to the goal (or the sink).
 
-        `exclude` holds node keys ("demo_id/part_index") that failed before and must not be chosen again.
+        `exclude` holds node keys ("demo_id/part_index") that failed before and must not be chosen again;
+        `shortlist` scores only that many live (and goal) candidates with the similarity (coarse-to-fine).
         """
         edge_cost(np.zeros(1), combiner)   # validates the combiner name
         if not self.labelled:
@@ -199,13 +239,13 @@ class DemoGraph:
         t0 = time.perf_counter()
         layers = self.layers[start_layer:]
         first = layers[0]
-        live_scores = self._attach(live, first, at_start=True)
+        live_scores = self._attach(live, first, at_start=True, shortlist=shortlist)
         c0 = edge_cost(live_scores, combiner)
         t1 = time.perf_counter()
         g_last = np.zeros(len(layers[-1]))
         goal_scores = None
         if goal is not None:
-            goal_scores = self._attach(goal, layers[-1], at_start=False)
+            goal_scores = self._attach(goal, layers[-1], at_start=False, shortlist=shortlist)
             g_last = edge_cost(goal_scores, combiner)
         t2 = time.perf_counter()
         # Excluded nodes are blocked by an infinite cost on the way into them.
