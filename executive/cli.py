@@ -205,6 +205,136 @@ def cmd_bench_servo(args) -> int:
     return 0
 
 
+def _load_goal(path: str, size: tuple[int, int]):
+    """A goal frame from a PNG (RGB only) or an .npz with rgb (and depth, K for keypoints)."""
+    import cv2
+    import numpy as np
+
+    from skills.vision.similarity import Frame
+    p = Path(path)
+    if not p.exists():
+        raise CompservoError(f"goal image {p} not found")
+    if p.suffix == ".npz":
+        with np.load(p, allow_pickle=False) as z:
+            if "rgb" not in z:
+                raise CompservoError(f"goal file {p} has no 'rgb' array")
+            rgb = z["rgb"]
+            depth = z["depth"].astype(np.float32) if "depth" in z else None
+            K = z["K"].astype(np.float64) if "K" in z else None
+    else:
+        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise CompservoError(f"goal image {p} is not a readable image")
+        rgb, depth, K = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), None, None
+    if rgb.shape[:2] != size or rgb.dtype != np.uint8:
+        raise CompservoError(f"goal image {p} is {rgb.shape[1]}x{rgb.shape[0]} {rgb.dtype}; the bank's frames are "
+                             f"{size[1]}x{size[0]} uint8")
+    return Frame(np.ascontiguousarray(rgb), depth, K)
+
+
+def _similarity(args):
+    from skills.vision.similarity import make_similarity
+    if args.similarity == "vinn":
+        encoder = args.encoder or str(Path(args.bank) / "encoder.pt")
+        return make_similarity("vinn", encoder=encoder)
+    return make_similarity(args.similarity)
+
+
+def cmd_graph(args) -> int:
+    import numpy as np
+
+    from skills.memory import Bank
+    from skills.planning import DemoGraph
+    from skills.vision.similarity import Frame
+
+    bank = Bank.open(args.bank)
+    demos = {i: d for i, d in bank}
+    sim = _similarity(args)
+    first = next(iter(demos.values()))
+    with _progress(len(demos) * 2, "graph edges") as bar:
+        bar.unit = "row"
+        graph = DemoGraph(demos, args.partition, sim, cache_path=Path(args.bank) / "graph_cache.h5", progress=bar)
+    goal = _load_goal(args.goal, first.image_size) if args.goal else None
+    from robots.sim.scenes import make_env
+    env = make_env(first.task, first.robot)
+    try:
+        obs, _ = env.reset(seed=args.live_seed)
+        live = Frame(obs["rgb"], obs["depth"], env.robot.camera.K.copy())
+    finally:
+        env.close()
+    plan = graph.plan(live, goal=goal, combiner=args.combiner)
+    payload = {"bank": args.bank, "similarity": sim.key(), "partition": args.partition,
+               "layers": [{"skills": list(s), "nodes": [n.key for n in layer]}
+                          for s, layer in zip(graph.skills, graph.layers)],
+               "edges": [e.tolist() for e in graph.edges], "build_seconds": round(graph.build_seconds, 3),
+               "cache": {"file": str(graph.cache.path), "hits": graph.cache.hits, "misses": graph.cache.misses},
+               "live_seed": args.live_seed, "plan": plan.to_json()}
+    lines = [f"graph of {len(demos)} demos, {args.partition}-P, similarity {sim.key()} "
+             f"(built in {graph.build_seconds:.2f} s; cache {graph.cache.hits} hits, {graph.cache.misses} misses)"]
+    for l, (s, layer) in enumerate(zip(graph.skills, graph.layers)):
+        lines.append(f"  layer {l} [{'+'.join(s)}]: {len(layer)} parts")
+        if l < len(graph.edges):
+            # Edges between parts of different demos (a demo's own next part shares its boundary frame: 1.0).
+            e = graph.edges[l]
+            cross = [e[i, j] for i, a in enumerate(graph.layers[l]) for j, b in enumerate(graph.layers[l + 1])
+                     if a.demo_id != b.demo_id]
+            if cross:
+                lines.append(f"    edges to layer {l + 1} across demos: median {float(np.median(cross)):.3f}, "
+                             f"max {float(np.max(cross)):.3f}")
+    lines.append(f"plan from a live scene (seed {args.live_seed}){' to the goal' if goal else ''}: cost {plan.cost:.3f}")
+    for n, s in zip(plan.nodes, plan.scores):
+        lines.append(f"  {n.key} [{'+'.join(n.part.skills)}] keyframes {n.part.start}-{n.part.end}, score in {s:.3f}")
+    if plan.goal_score is not None:
+        lines.append(f"  goal score {plan.goal_score:.3f}")
+    if args.render:
+        from executive.graph_render import render_graph
+        render_graph(graph, plan, args.render)
+        lines.append(f"rendered {args.render}")
+    if args.plan_out:
+        Path(args.plan_out).write_text(json.dumps(plan.to_json(), indent=1))
+    _emit(args, payload, lines)
+    return 0
+
+
+def cmd_bench_selection(args) -> int:
+    from executive.selection import bench_selection
+    kwargs = {"encoder": args.encoder} if args.similarity == "vinn" and args.encoder else {}
+    with _progress(args.queries, f"selection {args.similarity}") as bar:
+        bar.unit = "query"
+        res = bench_selection(args.task, args.robot, args.similarity, args.queries, seed=args.seed,
+                              bank_dir=args.bank, similarity_kwargs=kwargs, progress=bar)
+    rows = res.pop("rows")
+    if args.rows_out:
+        Path(args.rows_out).write_text(json.dumps(rows, indent=1))
+    lines = [f"selection {args.task}/{args.robot} with {res['similarity']} over {args.queries} scenes "
+             f"({res['demos']} demos):",
+             f"  chosen: median {res['median_position_error_mm']:.1f} mm / {res['median_yaw_error_deg']:.1f} deg; "
+             f"random: {res['random_median_position_error_mm']:.1f} mm / {res['random_median_yaw_error_deg']:.1f} deg "
+             f"(ratios {res['position_ratio_to_random']:.2f} / {res['yaw_ratio_to_random']:.2f})"]
+    _emit(args, res, lines)
+    return 0
+
+
+def cmd_bench_plan(args) -> int:
+    from executive.selection import bench_plan
+    with _progress(args.queries, "bench plan") as bar:
+        bar.unit = "query"
+        res = bench_plan(args.task, args.robot, queries=args.queries, synthetic=args.synthetic, progress=bar)
+    big = next(k for k in res if k.startswith("replan_ms_") and not k.endswith("20x3"))
+    lines = [f"edge build 20 demos x 3 parts: {res['edge_build_seconds_20x3']:.2f} s",
+             f"replan 20 x 3: median {res['replan_ms_20x3']['median']:.1f} ms (95th {res['replan_ms_20x3']['p95']:.1f})",
+             f"replan {big[len('replan_ms_'):]}: median {res[big]['median']:.1f} ms (95th {res[big]['p95']:.1f})"]
+    _emit(args, res, lines)
+    return 0
+
+
+def cmd_train_encoder(args) -> int:
+    from skills.vision.encoder_training import train_encoder
+    path = train_encoder(args.bank, seed=args.seed, progress=True)
+    _emit(args, {"bank": args.bank, "encoder": str(path)}, [f"trained encoder saved to {path}"])
+    return 0
+
+
 # --- parser -----------------------------------------------------------------------------------------------------
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="compservo", description=__doc__.splitlines()[0])
@@ -269,8 +399,48 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.set_defaults(func=cmd_servo_check)
 
-    p = sub.add_parser("bench", help="speed figures")
+    p = sub.add_parser("graph", help="build or load the demonstration graph, print it, plan a path",
+                       description="Build (or load from the bank's edge cache) the demonstration graph of a bank, "
+                                   "print it in skill layers with edge weights, and plan a path from a fresh live "
+                                   "scene (optionally to a goal image).")
+    p.add_argument("bank", help="bank folder")
+    p.add_argument("--partition", type=int, default=3, help="parts per demo: 1, 2 or 3 (default: 3)")
+    p.add_argument("--similarity", default="fs", help="fs (default), keypoints or vinn")
+    p.add_argument("--encoder", default=None, help="vinn encoder file (default: BANK/encoder.pt)")
+    p.add_argument("--goal", default=None, help="goal image: PNG (RGB) or .npz with rgb[, depth, K]")
+    p.add_argument("--live-seed", type=int, default=0, help="scene seed of the live frame (default: 0)")
+    p.add_argument("--combiner", default="product", help="path cost: product (default) or inverted_sum")
+    p.add_argument("--render", default=None, help="write a picture of the graph and the path to this PNG")
+    p.add_argument("--plan-out", default=None, help="write the plan as JSON to this file")
+    common(p)
+    p.set_defaults(func=cmd_graph)
+
+    p = sub.add_parser("train-encoder", help="train the VINN-style encoder on a bank's own frames (CPU)")
+    p.add_argument("bank", help="bank folder; the encoder is saved beside its demos")
+    p.add_argument("--seed", type=int, default=0)
+    common(p)
+    p.set_defaults(func=cmd_train_encoder)
+
+    p = sub.add_parser("bench", help="speed and selection figures")
     bsub = p.add_subparsers(dest="bench_verb", required=True, metavar="WHAT")
+    q = bsub.add_parser("selection", help="demo chosen for the first part vs the live scene, against random")
+    q.add_argument("--task", default="shape_sort")
+    q.add_argument("--robot", default="iiwa")
+    q.add_argument("--similarity", default="fs", help="fs, keypoints or vinn")
+    q.add_argument("--encoder", default=None, help="vinn encoder file")
+    q.add_argument("--queries", type=int, default=40)
+    q.add_argument("--seed", type=int, default=5000, help="first query scene seed (default: 5000)")
+    q.add_argument("--bank", default=None, help="bank folder (default: 20 demos recorded on first use)")
+    q.add_argument("--rows-out", default=None, help="write every query's figures to this JSON file")
+    common(q)
+    q.set_defaults(func=cmd_bench_selection)
+    q = bsub.add_parser("plan", help="replan latency (20 demos x 3 parts; 1000 synthetic demos) and edge build time")
+    q.add_argument("--task", default="shape_sort")
+    q.add_argument("--robot", default="iiwa")
+    q.add_argument("--queries", type=int, default=20)
+    q.add_argument("--synthetic", type=int, default=1000)
+    common(q)
+    q.set_defaults(func=cmd_bench_plan)
     q = bsub.add_parser("servo", help="time per servo step: flow, fit, IK + smoothing, render, physics")
     q.add_argument("--robot", default="iiwa", help="robot (default: iiwa)")
     q.add_argument("--trials", type=int, default=10, help="servo runs per preset (default: 10)")
@@ -282,7 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_counts(args) -> None:
-    for name in ("demos", "episodes", "trials", "iterations"):
+    for name in ("demos", "episodes", "trials", "iterations", "queries", "synthetic"):
         v = getattr(args, name, None)
         if v is not None and v < 1:
             raise CompservoError(f"--{name} must be at least 1, got {v}")
