@@ -18,8 +18,9 @@ joints:
   max_acceleration: [4.0, 4.0, 5.0, 5.0, 8.0, 8.0, 8.0]
   max_jerk: [40.0, 40.0, 50.0, 50.0, 80.0, 80.0, 80.0]
   max_effort: [320, 320, 176, 176, 110, 40, 40]
-  # TCP at (0.55, 0, 0.40) m pointing down, tool x along -world x.
-  home: [0.0, 0.4117, 0.0, -1.4609, 0.0, 1.2690, 0.0]
+  # TCP at (0.55, 0, 0.25) m pointing down, tool x along -world x: the wrist camera sees the whole object area
+  # from 0.34 m, close enough for the similarity functions (from 0.49 m a shape was ~750 px and keypoints failed).
+  home: [0.0, 0.5730, 0.0, -1.6317, 0.0, 0.9369, 0.0]
 gripper: wsg50
 # TCP: between the finger pads, 10 cm in front of the flange along the tool axis (z).
 tcp_offset:

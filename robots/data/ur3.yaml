@@ -16,8 +16,8 @@ joints:
   max_acceleration: [4.0, 4.0, 4.0, 8.0, 8.0, 8.0]
   max_jerk: [40.0, 40.0, 40.0, 80.0, 80.0, 80.0]
   max_effort: [56, 56, 28, 12, 12, 12]
-  # TCP at (0.30, -0.05, 0.30) m pointing down, tool x along -world x.
-  home: [-0.5435, -1.5614, 1.1444, -1.1539, -1.5708, 1.0273]
+  # TCP at (0.30, -0.05, 0.25) m pointing down, tool x along -world x (as the iiwa, see iiwa.yaml).
+  home: [-0.5435, -1.6233, 1.4505, -1.3979, -1.5708, 1.0273]
 gripper: wsg50
 tcp_offset:
   xyz: [0.0, 0.0, 0.10]

@@ -125,7 +125,8 @@ class KeypointSimilarity:
     name = "keypoints"
 
     def __init__(self, detector: str = "sift", n_features: int = 1000, ratio: float = 0.8,
-                 ransac_threshold: float = 0.005, seed: int = 0, inlier_scale: float | None = None):
+                 ransac_threshold: float = 0.005, seed: int = 0, inlier_scale: float | None = None,
+                 localisation: tuple[float, float] | None = (0.02, np.deg2rad(38.0))):
         if detector not in DETECTORS:
             raise CompservoError(f"keypoints: unknown detector '{detector}'; choose one of: {', '.join(DETECTORS)}")
         if not (isinstance(n_features, (int, np.integer)) and n_features >= 8):
@@ -140,6 +141,15 @@ class KeypointSimilarity:
             raise CompservoError(f"keypoints: inlier_scale must be > 0, got {inlier_scale}")
         self.detector, self.n_features, self.ratio = detector, int(n_features), float(ratio)
         self.ransac_threshold, self.seed, self.inlier_scale = float(ransac_threshold), int(seed), float(inlier_scale)
+        # HLOC localises: the RANSAC fit also says how far the demo object is from the query's, and selection
+        # wants the nearest pose, not only the same object. The inlier count saturates beyond ~1 cm / 5°
+        # (the order past the nearest pose was noise), so the score is the count's saturating map times
+        # exp(-moved / sigma_t - turned / sigma_r), `localisation` = (sigma_t metres, sigma_r radians);
+        # None keeps the count alone. 2 cm and 38° weigh 3 cm of position like 1 rad of yaw: on the shape-sort
+        # bank that trade-off gave an oracle both position and yaw errors under half of a random choice's.
+        if localisation is not None and not (localisation[0] > 0 and localisation[1] > 0):
+            raise CompservoError(f"keypoints: localisation scales must be positive, got {localisation}")
+        self.localisation = None if localisation is None else (float(localisation[0]), float(localisation[1]))
 
     def key(self) -> str:
         return (f"keypoints(detector={self.detector},n_features={self.n_features},ratio={self.ratio:g},"
@@ -147,7 +157,9 @@ class KeypointSimilarity:
                 f"blur={_PRE_BLUR_SIGMA[self.detector]:g},"
                 + (f"contrast={_SIFT_CONTRAST:g}," if self.detector == "sift" else "")
                 + f"dilate={MASK_DILATION_PX},outlier_ratio={RANSAC_OUTLIER_RATIO:g},min_points={RANSAC_MIN_POINTS},"
-                f"min_inlier_ratio={RANSAC_MIN_INLIER_RATIO:g})")
+                f"min_inlier_ratio={RANSAC_MIN_INLIER_RATIO:g},"
+                + ("localisation=none)" if self.localisation is None
+                   else f"localisation={self.localisation[0]:g}m/{np.rad2deg(self.localisation[1]):g}deg)"))
 
     # --- features ---------------------------------------------------------------------------------------------
     def _extractor(self) -> cv2.Feature2D:
@@ -190,18 +202,29 @@ class KeypointSimilarity:
     # --- scoring ----------------------------------------------------------------------------------------------
     def inliers(self, query: Features, candidate: Features) -> int:
         """RANSAC-3D inliers of candidate (demo) → query matches; 0 when there are too few or the fit fails."""
+        return self.localise(query, candidate)[0]
+
+    def localise(self, query: Features, candidate: Features) -> tuple[int, float, float]:
+        """(inliers, how far the demo object's inlier centroid moved (m), rotation angle (rad)) of the fit."""
+        none = (0, float("inf"), float("inf"))
         if len(candidate) < 2 or len(query) < 2:
-            return 0
+            return none
         norm = cv2.NORM_L2 if self.detector == "sift" else cv2.NORM_HAMMING
         knn = cv2.BFMatcher(norm).knnMatch(candidate.descriptors, query.descriptors, k=2)
         pairs = np.array([(m[0].queryIdx, m[0].trainIdx) for m in knn
                           if len(m) == 2 and m[0].distance < self.ratio * m[1].distance], dtype=int).reshape(-1, 2)
         if pairs.shape[0] < RANSAC_MIN_POINTS:
-            return 0
-        fit = ransac_rigid(candidate.points[pairs[:, 0]], query.points[pairs[:, 1]], threshold=self.ransac_threshold,
+            return none
+        A = candidate.points[pairs[:, 0]]
+        fit = ransac_rigid(A, query.points[pairs[:, 1]], threshold=self.ransac_threshold,
                            outlier_ratio=RANSAC_OUTLIER_RATIO, min_points=RANSAC_MIN_POINTS,
                            min_inlier_ratio=RANSAC_MIN_INLIER_RATIO, seed=self.seed)
-        return fit.n_inliers if fit.success else 0
+        if not fit.success:
+            return none
+        c = A[fit.inliers].mean(axis=0)
+        moved = float(np.linalg.norm(fit.T[:3, :3] @ c + fit.T[:3, 3] - c))
+        turned = float(np.arccos(np.clip((np.trace(fit.T[:3, :3]) - 1) / 2, -1.0, 1.0)))
+        return fit.n_inliers, moved, turned
 
     def score_from_inliers(self, n_inliers: int | np.ndarray) -> np.ndarray:
         """The saturating map 1 - exp(-n / inlier_scale) into [0, 1)."""
@@ -209,8 +232,12 @@ class KeypointSimilarity:
 
     def score_features(self, query: Features, candidates: Sequence[Features]) -> np.ndarray:
         """Scores from precomputed features (query: whole image; candidates: masked), as `score` would give."""
-        counts = np.array([self.inliers(query, c) for c in candidates], dtype=np.float64)
-        return self.score_from_inliers(counts)
+        fits = [self.localise(query, c) for c in candidates]
+        scores = self.score_from_inliers(np.array([f[0] for f in fits], dtype=np.float64))
+        if self.localisation is not None:
+            st, sr = self.localisation
+            scores = scores * np.array([np.exp(-m / st - r / sr) if n else 0.0 for n, m, r in fits])
+        return scores
 
     def score(self, query: Frame, candidates: Sequence[Frame], masks: Sequence[np.ndarray]) -> np.ndarray:
         """(N,) float64 in [0, 1): each candidate's masked features matched into the whole query, RANSAC-3D inliers.

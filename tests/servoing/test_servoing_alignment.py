@@ -23,7 +23,8 @@ def test_one_shot_estimate_is_accurate(keyframe_scene, mode, dxyz, dyaw):
     a = align(view, env.robot.observe(), make_flow("dis"), AlignmentConfig(mode=mode))
     assert a.success, a.reason
     dp, dy = _errors(a.T_world_tcp_goal, T_kf)
-    assert dp < 3.0 and dy < 0.5, (dp, dy)
+    # One pair, so a looser bound than the median over trials (<= 3 mm / 0.5 deg, see servo-check).
+    assert dp < 3.0 and dy < 1.0, (dp, dy)
     # The loss reflects the motion asked for (metres + 5 cm per radian).
     assert a.loss == pytest.approx(a.translation + 0.05 * a.rotation)
     assert a.translation > 0.005

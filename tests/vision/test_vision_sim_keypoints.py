@@ -86,7 +86,9 @@ def test_same_view_scores_high_and_displaced_lower(views, detector):
     assert s.shape == (3,) and s.dtype == np.float64
     assert s[0] > 0.8
     assert s[2] < s[1] - 0.1, s
-    assert s[2] > 0.2, s                                # the same object, moved, is still recognised
+    # The inlier count alone still recognises the moved object; localisation then ranks it by how far it moved.
+    counts = KeypointSimilarity(detector, localisation=None).score(views.query, [far[0]], [far[1]])
+    assert counts[0] > 0.2 and s[2] < counts[0], (s, counts)
 
 
 @pytest.mark.parametrize("detector", DETECTORS)
