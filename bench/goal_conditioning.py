@@ -3,8 +3,9 @@
     python bench/goal_conditioning.py [--demos 10] [--queries 40] [--similarity fs] [--out docs/results/goal_conditioning.json]
 
 A pick-and-place bank with three shapes on the table and demos for the trapeze and for the oval; the goal image
-is the final frame of a held-out demo of one shape placed on the red surface. For fresh scenes the plan (1-P)
-should end in a demo of the goal's shape. Without a goal the choice between the two shapes is left to chance.
+is the final frame of a held-out demo of one shape placed on the red surface. For fresh scenes the plan's last
+part should come from a demo of the goal's shape. Without a goal the choice between the two shapes is left to
+the live frame alone.
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ def main() -> None:
     ap.add_argument("--demos", type=int, default=10, help="demos per shape")
     ap.add_argument("--queries", type=int, default=40)
     ap.add_argument("--similarity", default="fs")
+    ap.add_argument("--partition", type=int, default=3, help="parts per demo (default: 3)")
     ap.add_argument("--out", default="docs/results/goal_conditioning.json")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -47,20 +49,22 @@ def main() -> None:
             kf = goal_demo.keyframes[-1]
             goals[shape] = Frame(kf.rgb, kf.depth, goal_demo.intrinsics)
             env.close()
-        graph = DemoGraph(demos, 1, make_similarity(args.similarity), skills=[("locate", "grasp", "place")])
+        graph = DemoGraph(demos, args.partition, make_similarity(args.similarity))
         env = make_env("pick_and_place", "iiwa", objects=OBJECTS, target_object="trapeze")
         rows = []
         try:
             for q in tqdm(range(args.queries), desc="queries", file=sys.stderr):
                 obs, _ = env.reset(seed=8000 + q)
                 live = Frame(obs["rgb"], obs["depth"], env.robot.camera.K.copy())
-                row = {"seed": 8000 + q, "no_goal": graph.plan(live).nodes[0].demo_id.split("/")[0]}
+                # The shape of the demo whose part ends the plan.
+                row = {"seed": 8000 + q, "no_goal": graph.plan(live).nodes[-1].demo_id.split("/")[0]}
                 for shape, goal in goals.items():
-                    row[f"goal_{shape}"] = graph.plan(live, goal=goal).nodes[0].demo_id.split("/")[0]
+                    row[f"goal_{shape}"] = graph.plan(live, goal=goal).nodes[-1].demo_id.split("/")[0]
                 rows.append(row)
         finally:
             env.close()
     out = {"machine": machine(), "similarity": graph.similarity.key(), "demos_per_shape": args.demos,
+           "partition": args.partition,
            "queries": args.queries,
            "goal_trapeze_ends_in_trapeze": float(np.mean([r["goal_trapeze"] == "trapeze" for r in rows])),
            "goal_oval_ends_in_oval": float(np.mean([r["goal_oval"] == "oval" for r in rows])),

@@ -102,7 +102,8 @@ class ScriptedExpert:
         yield Waypoint("gripper_open", "skip", gripper_action="open", mask_label=self.fixture_label)
         T_ret = T_ins.copy()
         T_ret[2, 3] += RETREAT
-        yield Waypoint("retreat", "skip", tcp_pose=T_ret, linear=True, mask_label=self.fixture_label)
+        # The last frame shows the goal state: its mask covers the fixture and the shape put on (or in) it.
+        yield Waypoint("retreat", "skip", tcp_pose=T_ret, linear=True, mask_label=f"{self.fixture_label}+target_shape")
 
     def _release_pose(self, spec) -> np.ndarray:
         """TCP pose that puts the object, as it sits in the hand now, at its release pose.

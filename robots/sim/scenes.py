@@ -267,8 +267,18 @@ class TaskEnv(gym.Env):
         return self.world.body_pose(self.truth.object_ids[name or self.truth.target])
 
     def foreground_mask(self, segmentation: np.ndarray, label: str) -> np.ndarray:
-        """Demo-side mask from the sim segmentation: 'target_shape' or the fixture. Never robot pixels."""
-        ids = (self.truth.object_ids[self.truth.target],) if label == "target_shape" else self.truth.fixture_ids
+        """Demo-side mask from the sim segmentation. Never robot pixels.
+
+        'target_shape', the fixture ('sorter' / 'surface'), or the fixture with the target on or in it
+        ('sorter+target_shape' / 'surface+target_shape': the goal state a goal image is compared with).
+        """
+        target = (self.truth.object_ids[self.truth.target],)
+        if label == "target_shape":
+            ids = target
+        elif label.endswith("+target_shape"):
+            ids = self.truth.fixture_ids + target
+        else:
+            ids = self.truth.fixture_ids
         return np.isin(segmentation, ids)
 
     def _info(self) -> dict:
