@@ -103,6 +103,22 @@ def _failed(reason: str, n: int, n_in: int, rmse: float, iters: int, inliers: np
     return RigidFit(np.eye(4), False, reason, n, n_in, n_in / n if n else 0.0, rmse, iters, inliers)
 
 
+def _gated(T: np.ndarray, mask: np.ndarray, r2: np.ndarray, idx_finite: np.ndarray, inliers_all: np.ndarray,
+           threshold: float, min_inlier_ratio: float, min_inliers: int, iters: int) -> RigidFit:
+    """The final fit with its inlier statistics, or a failure when too few points agree with it."""
+    n = idx_finite.size
+    n_in = int(np.count_nonzero(mask))
+    rmse = float(np.sqrt(np.mean(r2[mask]))) if n_in else float("nan")
+    inliers_all[idx_finite[mask]] = True
+    ratio = n_in / n
+    if ratio < min_inlier_ratio:
+        return _failed(f"inlier ratio {ratio:.2f} ({n_in}/{n} within {threshold * 1000:.1f} mm) is below "
+                       f"min_inlier_ratio {min_inlier_ratio:.2f}", n, n_in, rmse, iters, inliers_all)
+    if n_in < min_inliers:
+        return _failed(f"only {n_in} inliers within {threshold * 1000:.1f} mm", n, n_in, rmse, iters, inliers_all)
+    return RigidFit(T, True, "", n, n_in, ratio, rmse, iters, inliers_all)
+
+
 def _sample_indices(rng: np.random.Generator, n: int, iters: int, k: int) -> np.ndarray:
     """(iters, k) indices, distinct within each row (rows with repeats are redrawn; rare for n >> k)."""
     idx = rng.integers(0, n, size=(iters, k))
@@ -214,16 +230,7 @@ def ransac_rigid(A: np.ndarray, B: np.ndarray, *, threshold: float = 0.002, conf
     T[:3, :3] = Rb
     T[:3, 3] = tcb + mB - Rb @ mA  # back from centred coordinates: b = R a + (t' + mB − R mA)
 
-    n_in = int(np.count_nonzero(mask))
-    rmse = float(np.sqrt(np.mean(r2[mask]))) if n_in else float("nan")
-    inliers_all[idx_finite[mask]] = True
-    ratio = n_in / n
-    if ratio < min_inlier_ratio:
-        return _failed(f"inlier ratio {ratio:.2f} ({n_in}/{n} within {threshold * 1000:.1f} mm) is below "
-                       f"min_inlier_ratio {min_inlier_ratio:.2f}", n, n_in, rmse, iters, inliers_all)
-    if n_in < sample_size:
-        return _failed(f"only {n_in} inliers within {threshold * 1000:.1f} mm", n, n_in, rmse, iters, inliers_all)
-    return RigidFit(T, True, "", n, n_in, ratio, rmse, iters, inliers_all)
+    return _gated(T, mask, r2, idx_finite, inliers_all, threshold, min_inlier_ratio, sample_size, iters)
 
 
 def _yaw_fit(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[float, np.ndarray]:
@@ -310,11 +317,4 @@ def ransac_yaw(A: np.ndarray, B: np.ndarray, *, threshold: float = 0.002, confid
     T = np.eye(4)
     T[:3, :3] = _rz(theta)
     T[:3, 3] = t
-    n_in = int(np.count_nonzero(mask))
-    rmse = float(np.sqrt(np.mean(r2[mask]))) if n_in else float("nan")
-    inliers_all[idx_finite[mask]] = True
-    ratio = n_in / n
-    if ratio < min_inlier_ratio:
-        return _failed(f"inlier ratio {ratio:.2f} ({n_in}/{n} within {threshold * 1000:.1f} mm) is below "
-                       f"min_inlier_ratio {min_inlier_ratio:.2f}", n, n_in, rmse, iters, inliers_all)
-    return RigidFit(T, True, "", n, n_in, ratio, rmse, iters, inliers_all)
+    return _gated(T, mask, r2, idx_finite, inliers_all, threshold, min_inlier_ratio, sample_size, iters)
