@@ -169,9 +169,8 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
                 out = refined
     out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in ("flow", "fit")}
     out.timings["prior"] = prior_time
-    if len(attempts) > 1:
-        if not out.success:
-            out.reason = "; ".join(f"{a.prior} prior: {a.reason}" for a in attempts)
+    if len(attempts) > 1 and not out.success:
+        out.reason = "; ".join(f"{a.prior} prior: {a.reason}" for a in attempts)
     return out
 
 
