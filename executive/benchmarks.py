@@ -16,11 +16,10 @@ from contextlib import contextmanager
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from robots.sim.assets import get_shape
-from robots.sim.experts import ScriptedExpert, tcp_yaw
 from robots.sim.scenes import make_env
 from robots.smoothing import plan_joint_move
-from skills.servoing.alignment import AlignmentConfig, DemoView, align, clip_motion
+from executive.servo_check import keyframe_above_target
+from skills.servoing.alignment import AlignmentConfig, align, clip_motion
 from skills.servoing.tracking import TrackingConfig
 from skills.vision.flow import DISFlow
 
@@ -80,15 +79,7 @@ def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) 
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     robot = env.robot
-    T_obj = env.object_pose()
-    camera_z = get_shape(env.truth.target).height + 0.22
-    T_kf = ScriptedExpert(env)._camera_over(T_obj[:2, 3], camera_z + env.spec_robot.camera.T_tcp_cam[2, 3],
-                                            tcp_yaw(robot.tcp_pose()))
-    robot.move_to(T_kf)
-    T_kf = robot.tcp_pose()
-    frame = robot.render()
-    view = DemoView(frame.rgb, frame.depth, env.foreground_mask(frame.segmentation, "target_shape"),
-                    robot.camera.K.copy(), T_kf, env.spec_robot.camera.T_tcp_cam.copy())
+    view, T_kf = keyframe_above_target(env)
     t = {k: [] for k in ("render", "flow", "fit", "prior", "ik", "smoothing", "physics", "compute",
                          "compute_near", "compute_far")}
     priors = 0

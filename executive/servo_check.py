@@ -45,6 +45,24 @@ def _errors(T: np.ndarray, T_ref: np.ndarray) -> tuple[float, float]:
             float(abs(np.rad2deg(_wrap(tcp_yaw(T) - tcp_yaw(T_ref))))))
 
 
+def keyframe_above_target(env) -> tuple[DemoView, np.ndarray]:
+    """Record a keyframe with the camera KEYFRAME_CAMERA_HEIGHT above the target shape: (view, T_world_tcp).
+
+    The mask comes from the scene's segmentation, as a demo's would; the live side never gets one.
+    """
+    T_obj = env.object_pose()
+    # The camera sits -T_tcp_cam[2, 3] behind the TCP along the (downward) tool axis.
+    camera_z = get_shape(env.truth.target).height + KEYFRAME_CAMERA_HEIGHT
+    T_kf = ScriptedExpert(env).camera_over(T_obj[:2, 3], camera_z + env.spec_robot.camera.T_tcp_cam[2, 3],
+                                           tcp_yaw(env.robot.tcp_pose()))
+    env.robot.move_to(T_kf)
+    T_kf = env.robot.tcp_pose()
+    frame = env.robot.render()
+    view = DemoView(frame.rgb, frame.depth, env.foreground_mask(frame.segmentation, "target_shape"),
+                    env.robot.camera.K.copy(), T_kf, env.spec_robot.camera.T_tcp_cam.copy())
+    return view, T_kf
+
+
 def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     env = make_env("shape_sort", robot)
     # The oracle reads both camera poses from the simulator, so it is built per step below.
@@ -57,17 +75,7 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     t_start = time.perf_counter()
     try:
         env.reset(seed=cfg.seed)
-        expert = ScriptedExpert(env)
-        T_obj = env.object_pose()
-        # The camera sits -T_tcp_cam[2, 3] behind the TCP along the (downward) tool axis.
-        camera_z = get_shape(env.truth.target).height + KEYFRAME_CAMERA_HEIGHT
-        T_kf = expert._camera_over(T_obj[:2, 3], camera_z + env.spec_robot.camera.T_tcp_cam[2, 3],
-                                   tcp_yaw(env.robot.tcp_pose()))
-        env.robot.move_to(T_kf)
-        T_kf = env.robot.tcp_pose()
-        frame = env.robot.render()
-        view = DemoView(frame.rgb, frame.depth, env.foreground_mask(frame.segmentation, "target_shape"),
-                        env.robot.camera.K.copy(), T_kf, env.spec_robot.camera.T_tcp_cam.copy())
+        view, T_kf = keyframe_above_target(env)
         for _ in range(cfg.trials):
             offset = np.eye(4)
             offset[:3, :3] = Rotation.from_euler("z", rng.uniform(-1, 1) * cfg.max_yaw).as_matrix()
@@ -101,8 +109,10 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     finally:
         env.close()
     conv = [t for t in trials if t["converged"]]
+
     def med(key, rows):
         return float(np.median([t[key] for t in rows])) if rows else float("nan")
+
     def p95(key, rows):
         return float(np.percentile([t[key] for t in rows], 95)) if rows else float("nan")
     return {

@@ -59,7 +59,7 @@ class ScriptedExpert:
     def __init__(self, env: TaskEnv):
         self.env = env
 
-    def _camera_over(self, xy, height: float, yaw: float) -> np.ndarray:
+    def camera_over(self, xy, height: float, yaw: float) -> np.ndarray:
         """TCP pose at `height` whose camera looks straight down at `xy` (the camera sits beside the tool)."""
         T = tool_down([0, 0, height], yaw)
         t_cam = (T @ self.env.spec_robot.camera.T_tcp_cam)[:3, 3]
@@ -80,7 +80,7 @@ class ScriptedExpert:
         # Not servoed: from the home view the shape is a few dozen pixels wide; locate_high is the first servo target.
         yield Waypoint("start", "skip", tcp_pose=None)
         T_obj = env.object_pose()
-        yield Waypoint("locate_high", "servo", tcp_pose=self._camera_over(T_obj[:2, 3], LOCATE_HEIGHT, home_yaw))
+        yield Waypoint("locate_high", "servo", tcp_pose=self.camera_over(T_obj[:2, 3], LOCATE_HEIGHT, home_yaw))
         g_yaw = self._grasp_yaw(T_obj, home_yaw)
         grasp_z = spec.height / 2 + 0.002
         T_grasp = tool_down([T_obj[0, 3], T_obj[1, 3], grasp_z], g_yaw)
