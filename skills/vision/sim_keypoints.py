@@ -21,6 +21,7 @@ each frame's features once and score many pairs.
 """
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -119,6 +120,9 @@ def _lift(uv: np.ndarray, depth: np.ndarray, K: np.ndarray) -> tuple[np.ndarray,
     return np.stack([x, y, z], axis=1)[keep], keep
 
 
+_MEMO_SIZE = 4096   # demo-side feature sets kept (a few MB for a 1000-demo bank's start frames)
+
+
 class KeypointSimilarity:
     """HLOC-style similarity: masked SIFT/ORB features of the candidate vs the whole query, RANSAC-3D inliers."""
 
@@ -150,6 +154,7 @@ class KeypointSimilarity:
         if localisation is not None and not (localisation[0] > 0 and localisation[1] > 0):
             raise CompservoError(f"keypoints: localisation scales must be positive, got {localisation}")
         self.localisation = None if localisation is None else (float(localisation[0]), float(localisation[1]))
+        self._memo: dict[str, Features] = {}
 
     def key(self) -> str:
         return (f"keypoints(detector={self.detector},n_features={self.n_features},ratio={self.ratio:g},"
@@ -251,6 +256,23 @@ class KeypointSimilarity:
         if len(candidates) == 0:
             return np.zeros(0, dtype=np.float64)
         q = self.describe(query)  # once per call, shared by every candidate
-        return self.score_features(q, [self.describe(c, m) for c, m in zip(candidates, masks)])
+        return self.score_features(q, [self._candidate_features(c, m) for c, m in zip(candidates, masks)])
+
+    def _candidate_features(self, frame: Frame, mask: np.ndarray) -> Features:
+        """Demo-side features, memoised by content: a planner scores the same demo frames at every replan.
+
+        The memo is a pure cache (same pixels and mask -> same features), so scores stay stateless.
+        """
+        key = hashlib.sha1(np.ascontiguousarray(frame.rgb).tobytes())
+        key.update(np.packbits(np.ascontiguousarray(mask, dtype=bool)).tobytes())
+        key.update(np.ascontiguousarray(frame.depth, dtype=np.float32).tobytes())
+        k = key.hexdigest()
+        feats = self._memo.get(k)
+        if feats is None:
+            feats = self.describe(frame, mask)
+            if len(self._memo) >= _MEMO_SIZE:
+                self._memo.pop(next(iter(self._memo)))       # oldest first: dicts keep insertion order
+            self._memo[k] = feats
+        return feats
 
 
