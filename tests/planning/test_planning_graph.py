@@ -138,3 +138,17 @@ def test_unlabelled_graph_and_bad_requests(demos):
         g.plan(Frame(d.keyframes[0].rgb, None, d.intrinsics), combiner="max")
     with pytest.raises(CompservoError, match="at least one demo"):
         DemoGraph({}, 3, MeanColour())
+
+
+def test_shortlist_scores_only_the_best_candidates(demos):
+    sim = MeanColour()
+    g = DemoGraph(demos, 3, sim)
+    d = demos["demo_0001"]
+    live = Frame(d.keyframes[0].rgb, None, d.intrinsics)
+    full = g.plan(live)
+    before = sim.calls
+    short = g.plan(live, shortlist=2)
+    assert sim.calls - before == 2                       # the similarity saw only the two shortlisted starts
+    assert short.nodes[0] == full.nodes[0]               # the identical start frame survives the shortlist
+    scores = g._attach(live, g.layers[0], at_start=True, shortlist=2)
+    assert np.count_nonzero(scores) <= 2
