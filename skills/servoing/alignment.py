@@ -27,6 +27,7 @@ from robots.protocol import Observation
 from skills.vision.correspondence import correspondences
 from skills.vision.flow import FlowBackend
 from skills.vision.global_motion import SceneMotion, object_similarity
+from skills.vision.masks import mask_window
 from skills.vision.rigid import RigidFit, ransac_rigid, ransac_yaw
 
 ALIGNMENT_MODES = ("yaw", "6dof")
@@ -177,10 +178,8 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
 def _cropped_flow(demo_rgb: np.ndarray, live_rgb: np.ndarray, mask: np.ndarray, flow: FlowBackend,
                   margin: int) -> np.ndarray:
     """Flow on the same window of both images (flow is unchanged by a common crop); NaN outside the window."""
-    ys, xs = np.nonzero(mask)
     h, w = mask.shape
-    y0, y1 = max(int(ys.min()) - margin, 0), min(int(ys.max()) + margin + 1, h)
-    x0, x1 = max(int(xs.min()) - margin, 0), min(int(xs.max()) + margin + 1, w)
+    y0, y1, x0, x1 = mask_window(mask, margin)
     if (y1 - y0) * (x1 - x0) > 0.8 * h * w:
         return flow.flow(demo_rgb, live_rgb)
     out = np.full((h, w, 2), np.nan, dtype=np.float32)

@@ -7,7 +7,7 @@ the photometric error in grey levels (RGB L2, 0–255 scale) plus k times the me
     score = exp(−d / scale),
 so that scores of different candidate sets (live vs part starts, part ends vs part starts, goal vs part ends)
 are comparable inside one graph: the authors' per-set min–max landed in [0, 0.5] and was not. Measured on the
-home view of the shape-sort scene (the shape ~45 px wide), with the shape moved against the demo's:
+first home view of the shape-sort scene (camera 0.49 m up, the shape ~45 px wide), with the shape moved against the demo's:
 same pose d = 0.6 (score 0.99); 5 mm / 2° d = 42 (0.43); 1 cm / 5° d = 62 (0.29); 2 cm / 10° d = 109 (0.11);
 3 cm / 20° and beyond d ≥ 133 (≤ 0.07). scale = 50 keeps a product over three or four edges informative.
 
@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from skills.vision.flow import DISFlow
+from skills.vision.masks import mask_window
 from skills.vision.similarity import Frame, check_inputs
 
 _CROP_MARGIN = 48   # pixels around the candidate's mask: flow is only needed there
@@ -43,8 +44,7 @@ class FlowSimilarity:
         idx, ys, xs, fu, fv, demo_px = [], [], [], [], [], []
         for i, (c, m) in enumerate(zip(candidates, masks)):
             my, mx = np.nonzero(m)
-            y0, y1 = max(int(my.min()) - _CROP_MARGIN, 0), min(int(my.max()) + _CROP_MARGIN + 1, h)
-            x0, x1 = max(int(mx.min()) - _CROP_MARGIN, 0), min(int(mx.max()) + _CROP_MARGIN + 1, w)
+            y0, y1, x0, x1 = mask_window(m, _CROP_MARGIN)
             flow = self._flow.flow(np.ascontiguousarray(c.rgb[y0:y1, x0:x1]),
                                    np.ascontiguousarray(query.rgb[y0:y1, x0:x1]))
             f = flow[my - y0, mx - x0]
