@@ -1,0 +1,114 @@
+"""Decorators of the executive: follow a plan part by part, replan after each part, and a tick budget.
+
+`FollowPlan` re-runs its child (a `ServoPart`) for each part of the plan, without replanning: the FlowControl
+and 1-P selection baselines. `ReplanAfterPart` is the paper's recovery from accumulated error: after each part it
+plans the remaining skills again from the latest observation, and after a failed part it replans excluding that
+part and retries, up to `retries` times. `TickBudget` fails its child after a number of ticks (py_trees' Timeout
+counts wall-clock seconds; the simulator and tests need ticks).
+"""
+
+import time
+
+import py_trees
+from py_trees.common import Status
+from py_trees.ports import PortsMixin
+
+from robots.errors import CompservoError
+from skills.behaviours import PORTS, PlanProgress, SkillContext, make_plan, plan_event
+
+
+class FollowPlan(PortsMixin, py_trees.decorators.Decorator):
+    """Tick the child once per part of the plan: RUNNING between parts, SUCCESS after the last, FAILURE on one."""
+
+    INPUT_PORTS = {"plan": PORTS["plan"]}
+    OUTPUT_PORTS: dict = {}
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, context: SkillContext, **kwargs):
+        super().__init__(name=name, child=child, **kwargs)
+        self.ctx = context
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        if status is Status.RUNNING:
+            return Status.RUNNING
+        progress: PlanProgress = self.get_input("plan")
+        if status is Status.SUCCESS:
+            return Status.SUCCESS if progress.finished else self.after_success(progress)
+        return self.after_failure(progress)
+
+    def after_success(self, progress: PlanProgress) -> Status:
+        self.feedback_message = f"next part: {progress.current.key}"
+        return Status.RUNNING            # the child re-initialises on the next tick for the next part
+
+    def after_failure(self, progress: PlanProgress) -> Status:
+        self.feedback_message = f"part failed: {self.decorated.feedback_message}"
+        return Status.FAILURE
+
+
+class ReplanAfterPart(FollowPlan):
+    """FollowPlan that replans the remaining skills after every part and retries failed parts `retries` times."""
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, context: SkillContext, retries: int = 2,
+                 **kwargs):
+        super().__init__(name=name, child=child, context=context, **kwargs)
+        if retries < 0:
+            raise CompservoError(f"ReplanAfterPart '{name}': retries must be >= 0, got {retries}")
+        self.retries = int(retries)
+        self.retried = 0
+
+    def initialise(self) -> None:
+        self.retried = 0
+
+    def _replan(self, progress: PlanProgress, why: str) -> Status:
+        t0 = time.perf_counter()
+        try:
+            plan = make_plan(self.ctx, progress.partition, progress.similarity, progress.selection, True,
+                             start_layer=progress.layer, exclude=progress.failed)
+        except CompservoError as e:
+            self.feedback_message = f"replanning failed: {e}"
+            self.ctx.record("replan_failed", node=self.name, why=why, reason=str(e))
+            return Status.FAILURE
+        progress.plan, progress.start_layer = plan, progress.layer
+        self.ctx.record("replan", node=self.name, **plan_event(progress, why, time.perf_counter() - t0))
+        self.feedback_message = f"{why}; replanned: {' -> '.join(n.key for n in plan.nodes)}"
+        return Status.RUNNING
+
+    def after_success(self, progress: PlanProgress) -> Status:
+        return self._replan(progress, f"part {progress.completed[-1]} done")
+
+    def after_failure(self, progress: PlanProgress) -> Status:
+        if self.retried >= self.retries:
+            self.feedback_message = (f"part failed after {self.retried} retries: {self.decorated.feedback_message}")
+            return Status.FAILURE
+        self.retried += 1
+        failed = progress.plan.nodes[progress.layer - progress.start_layer].key
+        return self._replan(progress, f"part {failed} failed (retry {self.retried} of {self.retries})")
+
+
+class TickBudget(PortsMixin, py_trees.decorators.Decorator):
+    """FAILURE when the child is still RUNNING after `ticks` ticks of this decorator (counted from its start)."""
+
+    INPUT_PORTS: dict = {}
+    OUTPUT_PORTS: dict = {}
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, ticks: int = 100, **kwargs):
+        super().__init__(name=name, child=child, **kwargs)
+        if ticks < 1:
+            raise CompservoError(f"TickBudget '{name}': ticks must be >= 1, got {ticks}")
+        self.ticks = int(ticks)
+        self.count = 0
+
+    def initialise(self) -> None:
+        self.count = 0
+
+    def update(self) -> Status:
+        self.count += 1
+        status = self.decorated.status
+        if status is Status.RUNNING and self.count >= self.ticks:
+            self.feedback_message = f"tick budget of {self.ticks} spent"
+            return Status.FAILURE           # Decorator.stop() then stops the running child
+        self.feedback_message = f"tick {self.count} of {self.ticks}"
+        return status
+
+
+DECORATORS = (FollowPlan, ReplanAfterPart, TickBudget)

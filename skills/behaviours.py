@@ -1,0 +1,239 @@
+"""py_trees behaviours over the skills: plan a path through the demonstration graph, servo its parts, gripper, home.
+
+Each behaviour is a thin wrapper and each tick does a bounded amount of work: one plan query, one servo iteration
+(one alignment and one motion), one gripper action or one joint move. Never a whole part.
+
+Data between nodes travels on typed ports (`py_trees.ports`), so BehaviorTree.CPP XML wires them; the ports every
+tree uses are declared once, in `PORTS` below, and each behaviour registers them for reading (INPUT_PORTS) or
+writing (OUTPUT_PORTS). What is not tree data (the robot, the bank, the flow backend, the goal frame) is the
+episode's `SkillContext`, given to each node's constructor (the tree loader binds it with functools.partial).
+"""
+
+import logging
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+from py_trees.ports import PortInformation, PortsMixin
+
+from robots.errors import CompservoError
+from robots.protocol import Robot
+from skills.memory import Demonstration, partition
+from skills.planning import DemoGraph
+from skills.planning.graph import Node, Plan
+from skills.servoing.alignment import AlignmentConfig
+from skills.servoing.tracking import PartServo, TrackingConfig
+from skills.servoing.tracking import Status as ServoStatus
+from skills.vision.flow import FlowBackend
+from skills.vision.similarity import Frame
+
+log = logging.getLogger(__name__)
+
+SELECTIONS = ("graph", "random")
+
+
+# --- what travels between nodes ---------------------------------------------------------------------------------
+@dataclass
+class PlanProgress:
+    """The plan being followed and how far it got: the value on the `plan` port.
+
+    `layer` is the index, in the partition's skill sequence, of the part to servo next; `plan` was made at
+    `plan.start_layer` and holds one node per layer from there on. Replanning replaces `plan`, keeping `layer`.
+    """
+    plan: Plan
+    start_layer: int
+    n_layers: int
+    partition: int
+    similarity: str
+    selection: str
+    layer: int = 0
+    failed: set[str] = field(default_factory=set)       # node keys ("demo_id/part") that failed in this episode
+    completed: list[str] = field(default_factory=list)
+
+    @property
+    def finished(self) -> bool:
+        return self.layer >= self.n_layers
+
+    @property
+    def current(self) -> Node:
+        if self.finished:
+            raise CompservoError("the plan is finished: no part left to servo")
+        return self.plan.nodes[self.layer - self.start_layer]
+
+
+PORTS = {
+    "plan": PortInformation(PlanProgress, description="the plan being followed (PlanPath writes it)"),
+    "partition": PortInformation(int, description="1, 2 or 3 parts per demo", default_value=3),
+    "similarity": PortInformation(str, description="fs, keypoints or vinn", default_value="fs"),
+    "selection": PortInformation(str, description="graph (best path) or random (one random demo)",
+                                 default_value="graph"),
+    "use_goal": PortInformation(bool, description="condition the plan on the episode's goal frame",
+                                default_value=True),
+}
+
+
+# --- the episode's shared objects -------------------------------------------------------------------------------
+@dataclass
+class SkillContext:
+    """What the behaviours act with: one per episode, made by the runner (or a test)."""
+    robot: Robot
+    demos: Mapping[str, Demonstration]
+    flow: FlowBackend
+    make_graph: Callable[[int, str], DemoGraph]     # (partition, similarity) -> graph; the runner caches them
+    goal: Frame | None = None
+    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+    alignment: AlignmentConfig = field(default_factory=AlignmentConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    events: list[dict] = field(default_factory=list)    # plans, part outcomes, replans: the episode's log
+    tick: int = 0                                       # set by the runner before each tick
+
+    def live_frame(self) -> Frame:
+        o = self.robot.observe()
+        return Frame(o.rgb, o.depth, o.intrinsics)
+
+    def record(self, kind: str, **fields) -> dict:
+        event = {"tick": self.tick, "event": kind, **fields}
+        self.events.append(event)
+        log.info("%s", event)
+        return event
+
+
+def make_plan(ctx: SkillContext, partition_: int, similarity: str, selection: str, use_goal: bool,
+              start_layer: int = 0, exclude: set[str] = frozenset()) -> Plan:
+    """A plan from the live view over the skill layers from `start_layer` on (graph search or a random demo)."""
+    if selection not in SELECTIONS:
+        raise CompservoError(f"unknown selection '{selection}'; choose one of: {', '.join(SELECTIONS)}")
+    graph = ctx.make_graph(partition_, similarity)
+    if selection == "random":
+        # FlowControl's baseline: one whole demo, chosen at random, followed part by part.
+        ids = [i for i in sorted(ctx.demos)
+               if not any(f"{i}/{p.index}" in exclude for p in partition(ctx.demos[i], i, partition_))]
+        if not ids:
+            raise CompservoError("every demo has a failed part; nothing left to try")
+        demo_id = ids[int(ctx.rng.integers(len(ids)))]
+        nodes = [next(n for n in layer if n.demo_id == demo_id) for layer in graph.layers[start_layer:]]
+        return Plan(nodes, [float("nan")] * len(nodes), None, float("nan"), "random")
+    goal = ctx.goal if use_goal else None
+    return graph.plan(ctx.live_frame(), goal=goal, start_layer=start_layer, exclude=exclude)
+
+
+def plan_event(progress: PlanProgress, why: str, seconds: float) -> dict:
+    return {"why": why, "layer": progress.layer, "ms": round(seconds * 1e3, 2), **progress.plan.to_json()}
+
+
+# --- behaviours ---------------------------------------------------------------------------------------------------
+class PlanPath(PortsMixin, py_trees.behaviour.Behaviour):
+    """Plan from the current observation (and the goal, if the episode has one); SUCCESS once the plan is written."""
+
+    INPUT_PORTS = {k: PORTS[k] for k in ("partition", "similarity", "selection", "use_goal")}
+    OUTPUT_PORTS = {"plan": PORTS["plan"]}
+
+    def __init__(self, name: str, context: SkillContext, **kwargs):
+        super().__init__(name=name, **kwargs)
+        self.ctx = context
+
+    def update(self) -> Status:
+        parts, sim = self.get_input("partition"), self.get_input("similarity")
+        selection, use_goal = self.get_input("selection"), self.get_input("use_goal")
+        t0 = time.perf_counter()
+        try:
+            plan = make_plan(self.ctx, parts, sim, selection, use_goal)
+        except CompservoError as e:
+            self.feedback_message = f"planning failed: {e}"
+            self.ctx.record("plan_failed", node=self.name, reason=str(e))
+            return Status.FAILURE
+        progress = PlanProgress(plan, 0, len(plan.nodes), parts, sim, selection)
+        self._set_output("plan", progress)
+        self.ctx.record("plan", node=self.name, **plan_event(progress, "initial", time.perf_counter() - t0))
+        self.feedback_message = " -> ".join(n.key for n in plan.nodes)
+        return Status.SUCCESS
+
+
+class ServoPart(PortsMixin, py_trees.behaviour.Behaviour):
+    """Servo the plan's current part: frame alignment + sequence tracking, one servo step per tick.
+
+    RUNNING while servoing; SUCCESS at the part's end (the plan moves on to its next part); FAILURE with the
+    reason on an exhausted keyframe budget or repeated fit failures (the part is marked failed in the plan).
+    """
+
+    INPUT_PORTS = {"plan": PORTS["plan"]}
+    OUTPUT_PORTS: dict = {}
+
+    def __init__(self, name: str, context: SkillContext, **kwargs):
+        super().__init__(name=name, **kwargs)
+        self.ctx = context
+        self.servo: PartServo | None = None
+        self.node: Node | None = None
+        self.started_tick = 0
+
+    def initialise(self) -> None:
+        self.servo = None
+        progress: PlanProgress = self.get_input("plan")
+        if progress.finished:
+            return
+        self.node = progress.current
+        self.started_tick = self.ctx.tick
+        self.servo = PartServo(self.ctx.robot, self.ctx.demos[self.node.demo_id], self.node.part, self.ctx.flow,
+                               self.ctx.alignment, self.ctx.tracking)
+
+    def update(self) -> Status:
+        if self.servo is None:
+            self.feedback_message = "the plan has no part left to servo"
+            return Status.FAILURE
+        report = self.servo.step()
+        self.feedback_message = f"{self.node.key} {report.keyframe_name} it {report.iteration} loss {report.loss:.4f}"
+        if report.status is ServoStatus.RUNNING:
+            return Status.RUNNING
+        progress: PlanProgress = self.get_input("plan")
+        outcome = {"node": self.name, "part": self.node.key, "skills": list(self.node.part.skills),
+                   "layer": progress.layer, "steps": self.servo.steps, "ticks": self.ctx.tick - self.started_tick + 1,
+                   "keyframe": report.keyframe_name}
+        if report.status is ServoStatus.SUCCESS:
+            progress.completed.append(self.node.key)
+            progress.layer += 1
+            self.ctx.record("part_done", **outcome)
+            return Status.SUCCESS
+        progress.failed.add(self.node.key)
+        self.feedback_message = f"{self.node.key} failed: {report.reason}"
+        self.ctx.record("part_failed", reason=report.reason, **outcome)
+        return Status.FAILURE
+
+
+class Gripper(PortsMixin, py_trees.behaviour.Behaviour):
+    """Open or close the gripper (one gripper action per tick); `action` is "open" or "close"."""
+
+    INPUT_PORTS: dict = {}
+    OUTPUT_PORTS: dict = {}
+
+    def __init__(self, name: str, context: SkillContext, action: str = "open", **kwargs):
+        super().__init__(name=name, **kwargs)
+        if action not in ("open", "close"):
+            raise CompservoError(f"Gripper '{name}': action must be 'open' or 'close', got '{action}'")
+        self.ctx, self.action = context, action
+
+    def update(self) -> Status:
+        (self.ctx.robot.open_gripper if self.action == "open" else self.ctx.robot.close_gripper)()
+        self.ctx.record("gripper", node=self.name, action=self.action)
+        return Status.SUCCESS
+
+
+class MoveHome(PortsMixin, py_trees.behaviour.Behaviour):
+    """Jerk-limited joint move to the robot's home pose (one move per tick)."""
+
+    INPUT_PORTS: dict = {}
+    OUTPUT_PORTS: dict = {}
+
+    def __init__(self, name: str, context: SkillContext, **kwargs):
+        super().__init__(name=name, **kwargs)
+        self.ctx = context
+
+    def update(self) -> Status:
+        self.ctx.robot.go_home()
+        self.ctx.record("home", node=self.name)
+        return Status.SUCCESS
+
+
+BEHAVIOURS = (PlanPath, ServoPart, Gripper, MoveHome)
