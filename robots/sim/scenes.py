@@ -263,6 +263,16 @@ class TaskEnv(gym.Env):
         return {"rgb": o.rgb, "depth": o.depth, "tcp_pose": o.T_world_tcp, "gripper_opening": np.float64(o.gripper_opening),
                 "joint_positions": o.joint_positions}
 
+    def push_object(self, dx: float, dy: float, dyaw: float = 0.0, name: str | None = None) -> None:
+        """Displace an object on the table (fault injection: a disturbance the method must recover from)."""
+        body = self.truth.object_ids[name or self.truth.target]
+        T = self.object_pose(name)
+        pos = T[:3, 3] + np.array([dx, dy, 0.005])
+        quat = p.getQuaternionFromEuler([0.0, 0.0, yaw_of(T) + dyaw])
+        p.resetBasePositionAndOrientation(body, pos.tolist(), quat, physicsClientId=self.world.client)
+        p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.world.client)
+        self.world.step(60)   # let it settle
+
     def object_pose(self, name: str | None = None) -> np.ndarray:
         return self.world.body_pose(self.truth.object_ids[name or self.truth.target])
 

@@ -1,0 +1,243 @@
+"""One episode of a task tree: reset the scene by seed, load the bank, tick the tree until it ends.
+
+The result is a JSON-ready dict: success, failure reason, ticks, sim and wall seconds, every plan and replan, each
+part's outcome, and success per stage (position / grasp / orientation / success, the paper's Table II), measured
+from simulator truth by `StageTracker` (evaluation only: the tree never sees it). Wall-clock figures are the only
+fields whose names contain "wall"; everything else is the same for the same seed.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import py_trees
+from py_trees.common import Status
+
+from executive.faults import Fault, FaultyCamera
+from executive.trees import load_tree, resolve_tree_path, tree_inputs
+from robots.errors import CompservoError
+from robots.paths import home_dir
+from robots.sim.assets import get_shape
+from robots.sim.scenes import SceneConfig, TaskEnv, make_env, yaw_of
+from skills.behaviours import SkillContext
+from skills.memory import Bank, Demonstration
+from skills.planning import DemoGraph
+from skills.vision.flow import make_flow
+from skills.vision.similarity import Frame, make_similarity
+
+log = logging.getLogger(__name__)
+
+DEFAULT_BANK_DEMOS = 10
+DEFAULT_MAX_TICKS = 600
+
+
+def default_bank_dir(task: str, robot: str) -> Path:
+    return home_dir() / "banks" / f"{task}_{robot}"
+
+
+@dataclass
+class EpisodeConfig:
+    tree: str | Path
+    robot: str = "iiwa"
+    task: str | None = None              # default: the tree's task attribute
+    bank: str | Path | None = None       # default: $COMPSERVO_HOME/banks/TASK_ROBOT (recorded when missing)
+    goal: Frame | None = None
+    seed: int = 0
+    inputs: dict[str, str] = field(default_factory=dict)    # tree inputs, e.g. {"partition": "2"}
+    faults: list[Fault] = field(default_factory=list)
+    max_ticks: int = DEFAULT_MAX_TICKS
+    yaw_range: str = "hard"
+    scene: dict = field(default_factory=dict)              # extra SceneConfig fields (e.g. objects)
+
+
+def open_bank(folder: Path, task: str, robot: str) -> dict[str, Demonstration]:
+    """The bank's demos, checked to be of this robot and to include this task's demos."""
+    bank = Bank.open(folder)
+    demos = {i: d for i, d in bank}
+    if not demos:
+        raise CompservoError(f"bank {folder} has no demonstrations")
+    robots = sorted({d.robot for d in demos.values()})
+    if robots != [robot]:
+        raise CompservoError(f"bank {folder} holds {'/'.join(robots)} demos but the episode runs the {robot}")
+    tasks = sorted({d.task for d in demos.values()})
+    if task not in tasks:
+        raise CompservoError(f"bank {folder} is a {'/'.join(tasks)} bank but the tree's task is {task}")
+    return demos
+
+
+def ensure_default_bank(task: str, robot: str, progress_factory=None) -> Path:
+    """$COMPSERVO_HOME/banks/TASK_ROBOT, recording DEFAULT_BANK_DEMOS expert demos first when it is missing."""
+    from executive.recording import record_bank
+    folder = default_bank_dir(task, robot)
+    bank = Bank(folder)
+    if len(bank) == 0:
+        env = make_env(task, robot)
+        bar = progress_factory(DEFAULT_BANK_DEMOS, f"recording the default {task} bank") if progress_factory else None
+        try:
+            record_bank(env, bank, DEFAULT_BANK_DEMOS, 0, progress=bar)
+        finally:
+            env.close()
+            if bar is not None:
+                bar.close()
+    return folder
+
+
+class GraphCache:
+    """The episode's demonstration graphs by (partition, similarity); edges cached in the bank folder."""
+
+    def __init__(self, demos: dict[str, Demonstration], bank_dir: Path, skills_task: str):
+        self.demos, self.bank_dir, self.task = demos, bank_dir, skills_task
+        self.graphs: dict[tuple[int, str], DemoGraph] = {}
+
+    def __call__(self, parts: int, similarity: str) -> DemoGraph:
+        key = (int(parts), similarity)
+        if key not in self.graphs:
+            kwargs = {"encoder": str(self.bank_dir / "encoder.pt")} if similarity == "vinn" else {}
+            from skills.memory.parts import skill_sequence
+            self.graphs[key] = DemoGraph(self.demos, int(parts), make_similarity(similarity, **kwargs),
+                                         skills=skill_sequence(self.task, int(parts)),
+                                         cache_path=self.bank_dir / "graph_cache.h5")
+        return self.graphs[key]
+
+
+class StageTracker:
+    """Table II's stages from simulator truth, updated after every tick (evaluation only).
+
+    position: the open gripper reached the shape (TCP within 1 cm in xy, at most 3 cm above its centre);
+    grasp: the shape was lifted in the gripper; orientation: while held, the shape was over its hole within 5 mm
+    and 5° (shape sort) or over the red surface (pick and place); success: the task's own check at the end.
+    """
+
+    def __init__(self, env: TaskEnv):
+        self.env = env
+        self.reached = {"position": None, "grasp": None, "orientation": None}
+        shape = get_shape(env.truth.target)
+        self.height, self.symmetric = shape.height, shape.symmetric_yaws
+        self.max_opening = env.spec_robot.gripper.max_opening
+
+    def update(self, tick: int) -> None:
+        env = self.env
+        T_obj, T_tcp = env.object_pose(), env.robot.tcp_pose()
+        held = env.stages()["grasped"]
+        if self.reached["position"] is None:
+            near = np.linalg.norm(T_tcp[:2, 3] - T_obj[:2, 3]) < 0.01 and T_tcp[2, 3] - T_obj[2, 3] < 0.03
+            if near and env.robot.gripper_opening() > 0.5 * self.max_opening:
+                self.reached["position"] = tick
+        if self.reached["grasp"] is None and held:
+            self.reached["grasp"] = tick
+        if self.reached["orientation"] is None and held and self._over_target(T_obj):
+            self.reached["orientation"] = tick
+
+    def _over_target(self, T_obj: np.ndarray) -> bool:
+        truth = self.env.truth
+        if self.env.config.task == "shape_sort":
+            T_hole = truth.holes[truth.target]
+            d_xy = np.linalg.norm(T_obj[:2, 3] - T_hole[:2, 3])
+            dyaw = min(abs((yaw_of(T_obj) - yaw_of(T_hole) - s + np.pi) % (2 * np.pi) - np.pi) for s in self.symmetric)
+            return d_xy < 0.005 and dyaw < np.deg2rad(5.0)
+        local = np.linalg.inv(truth.T_world_fixture) @ T_obj
+        from robots.sim.scenes import SURFACE_SIZE
+        return abs(local[0, 3]) < SURFACE_SIZE[0] / 2 and abs(local[1, 3]) < SURFACE_SIZE[1] / 2
+
+    def result(self, success: bool) -> dict:
+        stages = {k: v is not None for k, v in self.reached.items()}
+        stages["success"] = bool(success)
+        return {"stages": stages, "stage_ticks": dict(self.reached)}
+
+
+def _failure_reason(root: py_trees.behaviour.Behaviour) -> str:
+    """The top-most failed node's message: decorators summarise what their children reported."""
+    failed = [n for n in _preorder(root) if n.status is Status.FAILURE and n.feedback_message]
+    return f"{failed[0].name}: {failed[0].feedback_message}" if failed else "the tree failed"
+
+
+def _preorder(node):
+    yield node
+    for c in node.children:
+        yield from _preorder(c)
+
+
+def _wall_free(plan_event: dict) -> dict:
+    e = dict(plan_event)
+    e["wall_ms"] = e.pop("ms", None)
+    e["wall_timings_ms"] = e.pop("timings_ms", None)
+    return e
+
+
+def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behaviour, int], None] | None = None,
+                progress_factory=None, gui: bool = False) -> dict:
+    """Run one episode; see the module docstring for the result's fields."""
+    t_wall = time.perf_counter()
+    path = resolve_tree_path(cfg.tree)
+    declared = tree_inputs(path)
+    task = cfg.task or declared.get("task")
+    if task not in ("shape_sort", "pick_and_place"):
+        raise CompservoError(f"{path}: the tree names no task (task=\"shape_sort\" or \"pick_and_place\" on its "
+                             f"<BehaviorTree>) and none was given")
+    from robots.config import load_robot_spec
+    load_robot_spec(cfg.robot)            # unknown robot -> a clear error before anything is built
+    bank_dir = Path(cfg.bank) if cfg.bank else ensure_default_bank(task, cfg.robot, progress_factory)
+    demos = open_bank(bank_dir, task, cfg.robot)
+    first = next(iter(demos.values())).keyframes[0]
+    if cfg.goal is not None and cfg.goal.size != first.image_size:
+        raise CompservoError(f"goal image is {cfg.goal.size[1]}x{cfg.goal.size[0]} but the bank's frames are "
+                             f"{first.image_size[1]}x{first.image_size[0]}")
+    env = make_env(task, cfg.robot, gui=gui, yaw_range=SceneConfig.named_yaw_range(cfg.yaw_range), **cfg.scene)
+    try:
+        env.reset(seed=cfg.seed)
+        pushes = sorted((f for f in cfg.faults if f.kind == "push"), key=lambda f: f.tick)
+        robot = FaultyCamera(env.robot, cfg.faults, cfg.seed) if any(f.kind != "push" for f in cfg.faults) \
+            else env.robot
+        ctx = SkillContext(robot=robot, demos=demos, flow=make_flow("dis"), make_graph=GraphCache(demos, bank_dir, task),
+                           goal=cfg.goal, rng=np.random.default_rng(cfg.seed))
+        root = load_tree(path, ctx, cfg.inputs)
+        tree = py_trees.trees.BehaviourTree(root)
+        tree.setup()
+        tracker = StageTracker(env)
+        t_start = time.perf_counter()
+        ticks, status, reason = 0, Status.RUNNING, ""
+        while ticks < cfg.max_ticks:
+            for f in pushes:
+                if f.tick == ticks:
+                    env.push_object(f.values[0], f.values[1], np.deg2rad(f.values[2]) if len(f.values) > 2 else 0.0)
+                    ctx.record("fault", fault=f.spec())
+            ctx.tick = ticks
+            tree.tick()
+            ticks += 1
+            tracker.update(ticks)
+            if on_tick is not None:
+                on_tick(root, ticks)
+            status = root.status
+            if status in (Status.SUCCESS, Status.FAILURE):
+                break
+        if status is Status.FAILURE:
+            reason = _failure_reason(root)
+        elif status is not Status.SUCCESS:
+            reason = f"episode tick budget of {cfg.max_ticks} spent"
+            tree.interrupt()
+        success = bool(env.stages()["success"])
+        if status is Status.SUCCESS and not success:
+            reason = "the tree finished but the task check failed"
+        events = ctx.events
+        result = {
+            "tree": str(path), "task": task, "robot": cfg.robot, "seed": cfg.seed, "bank": str(bank_dir),
+            "demos": len(demos), "inputs": {**{k: v for k, v in declared.items() if k != "task"}, **cfg.inputs},
+            "goal": cfg.goal is not None, "faults": [f.spec() for f in cfg.faults],
+            "success": success, "tree_status": status.value, "failure_reason": "" if success else reason,
+            "ticks": ticks, "sim_seconds": round(env.world.time, 4),
+            "plans": [_wall_free(e) for e in events if e["event"] in ("plan", "replan")],
+            "parts": [e for e in events if e["event"] in ("part_done", "part_failed")],
+            "events": [e for e in events if e["event"] not in ("plan", "replan", "part_done", "part_failed")],
+            **tracker.result(success),
+            "wall_seconds": round(time.perf_counter() - t_wall, 3),
+            "wall_seconds_ticking": round(time.perf_counter() - t_start, 3),
+        }
+        if isinstance(robot, FaultyCamera):
+            result["frames_dropped"], result["frames_holed"] = robot.dropped, robot.holed
+        return result
+    finally:
+        env.close()
