@@ -12,14 +12,9 @@ import time
 from pathlib import Path
 
 from robots.errors import CompservoError
-from robots.paths import home_dir
 
 TASKS = ("shape_sort", "pick_and_place")
 ROBOTS = ("iiwa", "ur3")
-
-
-def default_bank_dir(task: str, robot: str) -> Path:
-    return home_dir() / "banks" / f"{task}_{robot}"
 
 
 def _emit(args, payload: dict, lines: list[str]) -> None:
@@ -52,7 +47,7 @@ def _scene_kwargs(args) -> dict:
 
 # --- verbs ----------------------------------------------------------------------------------------------------
 def cmd_record(args) -> int:
-    from executive.recording import record_bank
+    from executive.recording import default_bank_dir, record_bank
     from robots.sim.scenes import make_env
     from skills.memory import Bank
 
@@ -296,6 +291,80 @@ def cmd_graph(args) -> int:
     return 0
 
 
+def _episode_lines(r: dict) -> list[str]:
+    st = r["stages"]
+    lines = [f"{'SUCCESS' if r['success'] else 'FAILURE'}: {r['task']} on the {r['robot']}, seed {r['seed']}, "
+             f"{r['ticks']} ticks, {r['sim_seconds']:.1f} s simulated, {r['wall_seconds']:.1f} s wall",
+             "stages: " + ", ".join(f"{k} {'yes' if v else 'no'}" for k, v in st.items())]
+    timeline = sorted([(e["tick"], 1, e) for e in r["plans"]] + [(e["tick"], 0, e) for e in r["parts"]],
+                      key=lambda t: (t[0], t[1]))
+    for tick, is_plan, e in timeline:
+        if is_plan:
+            parts = " -> ".join(f"{p['demo_id']}/{p['part']}" for p in e["parts"])
+            lines.append(f"  tick {tick:3d} plan ({e['why']}): {parts}  cost {e['cost']:.3f}")
+        else:
+            what = "done" if e["event"] == "part_done" else f"FAILED: {e['reason']}"
+            lines.append(f"  tick {tick:3d} part {e['part']} [{'+'.join(e['skills'])}] {what} "
+                         f"({e['steps']} servo steps)")
+    if not r["success"]:
+        lines.append(f"reason: {r['failure_reason']}")
+    return lines
+
+
+def cmd_run(args) -> int:
+    from executive.episode import EpisodeConfig, run_episode
+    from executive.faults import parse_fault
+    from executive.trees import resolve_tree_path
+
+    if args.robot not in ROBOTS:
+        raise CompservoError(f"unknown robot '{args.robot}'; choose one of: {', '.join(ROBOTS)}")
+    if args.task is not None and args.task not in TASKS:
+        raise CompservoError(f"unknown task '{args.task}'; choose one of: {', '.join(TASKS)}")
+    path = resolve_tree_path(args.tree)
+    goal = None
+    if args.goal:
+        # Goal images must match the camera the bank was recorded with: the robot's camera size.
+        from robots.config import load_robot_spec
+        cam = load_robot_spec(args.robot).camera
+        goal = _load_goal(args.goal, (cam.height, cam.width))
+    inputs = {k: str(v) for k, v in (("partition", args.partition), ("similarity", args.similarity)) if v is not None}
+    cfg = EpisodeConfig(path, robot=args.robot, task=args.task, bank=args.bank, goal=goal, seed=args.seed,
+                        inputs=inputs, faults=[parse_fault(f) for f in args.fault], max_ticks=args.max_ticks)
+    on_tick = None
+    if args.show_tree:
+        import py_trees
+        last = [""]
+
+        def on_tick(root, tick):
+            text = py_trees.display.unicode_tree(root, show_status=True)
+            if text != last[0]:
+                print(f"--- tick {tick}\n{text}", file=sys.stderr)
+                last[0] = text
+    result = run_episode(cfg, on_tick=on_tick, progress_factory=lambda n, d: _progress(n, d), gui=args.gui)
+    _emit(args, result, _episode_lines(result))
+    return 0
+
+
+def cmd_tree(args) -> int:
+    import py_trees
+
+    from executive.trees import load_tree, resolve_tree_path, tree_inputs
+    path = resolve_tree_path(args.tree)
+    root = load_tree(path)
+    inputs = tree_inputs(path)
+    text = py_trees.display.ascii_tree(root) if args.ascii else py_trees.display.unicode_tree(root)
+    lines = [f"{path} (inputs: {', '.join(f'{k}={v}' for k, v in inputs.items()) or 'none'})", text.rstrip()]
+    payload = {"tree": str(path), "inputs": inputs,
+               "nodes": [{"name": n.name, "type": type(n).__name__, "children": [c.name for c in n.children]}
+                         for n in root.iterate()]}
+    if args.render:
+        from executive.tree_render import render_tree
+        payload["rendered"] = str(render_tree(root, args.render))
+        lines.append(f"rendered {args.render}")
+    _emit(args, payload, lines)
+    return 0
+
+
 def cmd_bench_selection(args) -> int:
     from executive.selection import bench_selection
     kwargs = {"encoder": args.encoder} if args.similarity == "vinn" and args.encoder else {}
@@ -415,6 +484,36 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.set_defaults(func=cmd_graph)
 
+    p = sub.add_parser("run", help="run one episode of a task tree",
+                       description="Reset the task scene by seed and tick the tree until it succeeds, fails or "
+                                   "runs out of ticks. Without --bank the default bank for the task and robot "
+                                   "under $COMPSERVO_HOME is used (recorded first when missing).")
+    p.add_argument("tree", help="tree file (trees/*.xml) or a shipped tree's name: shape_sort, pick_and_place, "
+                                "flowcontrol, selection_1p")
+    p.add_argument("--robot", default="iiwa", help=f"robot: {' or '.join(ROBOTS)} (default: iiwa)")
+    p.add_argument("--task", default=None, help="task scene (default: the tree's task attribute)")
+    p.add_argument("--bank", default=None, help="bank folder (default: $COMPSERVO_HOME/banks/TASK_ROBOT)")
+    p.add_argument("--goal", default=None, help="goal image: PNG (RGB) or .npz with rgb[, depth, K]")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (default: 0)")
+    p.add_argument("--partition", type=int, default=None, choices=(1, 2, 3),
+                   help="parts per demo (default: the tree's partition input)")
+    p.add_argument("--similarity", default=None, choices=("fs", "keypoints", "vinn"),
+                   help="similarity for the graph (default: the tree's similarity input)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault (repeatable): push@TICK:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]")
+    p.add_argument("--max-ticks", type=int, default=600, help="episode tick budget (default: 600)")
+    p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
+    p.add_argument("--show-tree", action="store_true", help="print the tree with statuses to stderr when it changes")
+    common(p, "print the episode result as one JSON object on the last line")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("tree", help="show or render a tree file")
+    p.add_argument("tree", help="tree file (trees/*.xml) or a shipped tree's name")
+    p.add_argument("--ascii", action="store_true", help="plain ASCII instead of unicode")
+    p.add_argument("--render", default=None, metavar="OUT", help="write a drawing: out.png, out.svg or out.dot")
+    common(p)
+    p.set_defaults(func=cmd_tree)
+
     p = sub.add_parser("train-encoder", help="train the VINN-style encoder on a bank's own frames (CPU)")
     p.add_argument("bank", help="bank folder; the encoder is saved beside its demos")
     p.add_argument("--seed", type=int, default=0)
@@ -452,7 +551,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_counts(args) -> None:
-    for name in ("demos", "episodes", "trials", "iterations", "queries", "synthetic"):
+    for name in ("demos", "episodes", "trials", "iterations", "queries", "synthetic", "max_ticks"):
         v = getattr(args, name, None)
         if v is not None and v < 1:
             raise CompservoError(f"--{name} must be at least 1, got {v}")

@@ -107,7 +107,9 @@ class TickBudget(PortsMixin, py_trees.decorators.Decorator):
         if status is Status.RUNNING and self.count >= self.ticks:
             self.feedback_message = f"tick budget of {self.ticks} spent"
             return Status.FAILURE           # Decorator.stop() then stops the running child
-        self.feedback_message = f"tick {self.count} of {self.ticks}"
+        # Pass the child's outcome up with its message, so the episode's failure reason names the real cause.
+        self.feedback_message = (self.decorated.feedback_message if status is not Status.RUNNING
+                                 else f"tick {self.count} of {self.ticks}")
         return status
 
 

@@ -20,7 +20,6 @@ from py_trees.common import Status
 from executive.faults import Fault, FaultyCamera
 from executive.trees import load_tree, resolve_tree_path, tree_inputs
 from robots.errors import CompservoError
-from robots.paths import home_dir
 from robots.sim.assets import get_shape
 from robots.sim.scenes import SceneConfig, TaskEnv, make_env, yaw_of
 from skills.behaviours import SkillContext
@@ -33,10 +32,6 @@ log = logging.getLogger(__name__)
 
 DEFAULT_BANK_DEMOS = 10
 DEFAULT_MAX_TICKS = 600
-
-
-def default_bank_dir(task: str, robot: str) -> Path:
-    return home_dir() / "banks" / f"{task}_{robot}"
 
 
 @dataclass
@@ -71,7 +66,7 @@ def open_bank(folder: Path, task: str, robot: str) -> dict[str, Demonstration]:
 
 def ensure_default_bank(task: str, robot: str, progress_factory=None) -> Path:
     """$COMPSERVO_HOME/banks/TASK_ROBOT, recording DEFAULT_BANK_DEMOS expert demos first when it is missing."""
-    from executive.recording import record_bank
+    from executive.recording import default_bank_dir, record_bank
     folder = default_bank_dir(task, robot)
     bank = Bank(folder)
     if len(bank) == 0:

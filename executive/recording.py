@@ -8,9 +8,11 @@ import logging
 import time
 from dataclasses import dataclass
 from importlib import metadata
+from pathlib import Path
 
 import numpy as np
 
+from robots.paths import home_dir
 from robots.sim.experts import Waypoint, run_expert
 from robots.sim.scenes import TaskEnv
 from robots.sim.world import PHYSICS_HZ
@@ -18,6 +20,11 @@ from skills.memory import Bank, Demonstration, Keyframe
 
 log = logging.getLogger(__name__)
 CONTROL_RATE_HZ = 10.0
+
+
+def default_bank_dir(task: str, robot: str) -> Path:
+    """Where `record` writes and `run` looks when no bank is given: $COMPSERVO_HOME/banks/TASK_ROBOT."""
+    return home_dir() / "banks" / f"{task}_{robot}"
 
 
 def software_version() -> str:
