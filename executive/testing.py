@@ -1,0 +1,129 @@
+"""Helpers and pytest fixtures for unit-testing one node (or a whole tree) against the simulator.
+
+Use from a test module or conftest.py:
+
+    pytest_plugins = ["executive.testing"]
+
+    def test_servo_part_finishes_locate(skill_context):
+        plan = plan_for(skill_context, partition=3)              # a plan from the live view, as PlanPath makes it
+        node = prepare_node(ServoPart, skill_context, plan=plan)  # ports wired to a fresh blackboard, values written
+        assert tick_until(node, Status.SUCCESS, max_ticks=40) <= 40
+
+Fixtures: `sim_env` (a seeded shape-sort scene with the iiwa, closed afterwards), `small_bank` (a 3-demo bank
+recorded on first use and cached under $COMPSERVO_HOME/banks/testing_TASK_ROBOT_N), `skill_context` (both joined
+into the SkillContext the behaviours act with). The plain functions take any task, robot and seed.
+"""
+import uuid
+from pathlib import Path
+
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from executive.episode import GraphCache, open_bank
+from executive.recording import record_bank
+from robots.paths import home_dir
+from robots.sim.scenes import SceneConfig, TaskEnv, make_env
+from skills.behaviours import PlanProgress, SkillContext, make_plan
+from skills.memory import Bank
+from skills.vision.flow import make_flow
+
+TEST_BANK_SEED = 0
+
+
+def scene(task: str = "shape_sort", robot: str = "iiwa", seed: int = 0, yaw_range: str = "hard", **cfg) -> TaskEnv:
+    """A reset scene (close it when done, or use the `sim_env` fixture)."""
+    env = make_env(task, robot, yaw_range=SceneConfig.named_yaw_range(yaw_range), **cfg)
+    env.reset(seed=seed)
+    return env
+
+
+def bank_for_tests(task: str = "shape_sort", robot: str = "iiwa", demos: int = 3) -> Path:
+    """A small bank of expert demos (seeds 0, 1, ...), recorded on first use and then reused."""
+    folder = home_dir() / "banks" / f"testing_{task}_{robot}_{demos}"
+    bank = Bank(folder)
+    if len(bank) < demos:
+        env = make_env(task, robot)
+        try:
+            record_bank(env, bank, demos - len(bank), TEST_BANK_SEED + len(bank))
+        finally:
+            env.close()
+    return folder
+
+
+def context_for(env: TaskEnv, bank_dir: str | Path, seed: int = 0, **fields) -> SkillContext:
+    """The SkillContext a runner would make for this scene and bank (fields override, e.g. goal=...)."""
+    bank_dir = Path(bank_dir)
+    demos = open_bank(bank_dir, env.config.task, env.config.robot)
+    return SkillContext(robot=env.robot, demos=demos, flow=make_flow("dis"),
+                        make_graph=GraphCache(demos, bank_dir, env.config.task),
+                        rng=np.random.default_rng(seed), **fields)
+
+
+def plan_for(ctx: SkillContext, partition: int = 3, similarity: str = "fs", selection: str = "graph",
+             use_goal: bool = True) -> PlanProgress:
+    """A plan from the live view, as PlanPath would write it."""
+    plan = make_plan(ctx, partition, similarity, selection, use_goal)
+    return PlanProgress(plan, 0, len(plan.nodes), partition, similarity, selection)
+
+
+def prepare_node(cls, ctx: SkillContext | None = None, child=None, namespace: str | None = None, **ports):
+    """An instance of `cls` whose ports are wired to keys in a fresh namespace, holding the given values.
+
+    `ports` gives port values (written to the blackboard before the first tick); ports not given keep their
+    declared defaults. Decorators take their `child`; constructor parameters that are not ports go in `ports` too.
+    """
+    ns = namespace or f"/test_{uuid.uuid4().hex[:8]}"
+    port_names = set(cls.input_ports()) | set(cls.output_ports())
+    kwargs = {k: v for k, v in ports.items() if k not in port_names}
+    if ctx is not None:
+        kwargs["context"] = ctx
+    if child is not None:
+        kwargs["child"] = child
+    node = cls(name=cls.__name__, **kwargs)
+    wired = {k: f"{ns}/{k}" for k in ports if k in port_names}
+    node.setup_ports(port_remappings=wired, subtree_namespace=ns)
+    writer = py_trees.blackboard.Client(name=f"test-writer-{ns}")
+    for k in wired:
+        writer.register_key(key=wired[k], access=py_trees.common.Access.WRITE)
+        writer.set(wired[k], ports[k])
+    return node
+
+
+def tick_until(node: py_trees.behaviour.Behaviour, status: Status, max_ticks: int,
+               ctx: SkillContext | None = None) -> int:
+    """Tick `node` (a behaviour or a whole tree's root) until it returns `status`; the number of ticks it took.
+
+    Fails the test (AssertionError with the node's last message) when the node ends in another terminal status or
+    is still running after `max_ticks`.
+    """
+    for tick in range(1, max_ticks + 1):
+        if ctx is not None:
+            ctx.tick = tick - 1
+        node.tick_once()
+        if node.status is status:
+            return tick
+        if node.status in (Status.SUCCESS, Status.FAILURE):
+            raise AssertionError(f"{node.name} ended {node.status.value} at tick {tick}, expected {status.value}: "
+                                 f"{node.feedback_message}")
+    raise AssertionError(f"{node.name} still {node.status.value} after {max_ticks} ticks, expected {status.value}: "
+                         f"{node.feedback_message}")
+
+
+# --- pytest fixtures ---------------------------------------------------------------------------------------------
+@pytest.fixture
+def sim_env():
+    env = scene("shape_sort", "iiwa", seed=0)
+    yield env
+    env.close()
+
+
+@pytest.fixture(scope="session")
+def small_bank() -> Path:
+    return bank_for_tests("shape_sort", "iiwa", 3)
+
+
+@pytest.fixture
+def skill_context(sim_env, small_bank) -> SkillContext:
+    return context_for(sim_env, small_bank)
