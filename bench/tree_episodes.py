@@ -4,7 +4,7 @@
 
 Runs `compservo run TREE --robot R --seed S` (in-process) for every shipped task tree, robot and seed, on the
 default banks under $COMPSERVO_HOME (10 demos, expert seeds 0-9, recorded on first use; the seeds here start at
-7000, far from anything used during development). Writes docs/results/tree_episodes.json: success rate, stage
+8000, far from anything used during development). Writes docs/results/tree_episodes.json: success rate, stage
 rates, median ticks, sim and wall seconds per (tree, robot), and every episode's summary row.
 """
 import argparse
@@ -24,7 +24,7 @@ TREES = ("shape_sort", "pick_and_place", "flowcontrol", "selection_1p")
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
-    ap.add_argument("--first-seed", type=int, default=7000)
+    ap.add_argument("--first-seed", type=int, default=8000)
     ap.add_argument("--robots", default="iiwa,ur3")
     ap.add_argument("--trees", default=",".join(TREES))
     ap.add_argument("--out", default="docs/results/tree_episodes.json")

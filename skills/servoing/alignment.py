@@ -147,8 +147,11 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
     prior_time = 0.0
     if config.prealign != "never" and not trusted():
         g0, g1 = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
+        # The wide object search (any yaw) costs ~0.1 s: it is the last resort, for a new part whose demo object
+        # lies at a very different yaw from the live one (hard yaw range, few demos).
         for name, estimate in (("object", lambda: object_similarity(g0, view.mask, g1)),
-                               ("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1))):
+                               ("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1)),
+                               ("object-any-yaw", lambda: object_similarity(g0, view.mask, g1, max_angle_deg=180.0))):
             t = time.perf_counter()
             S = estimate()
             prior_time += time.perf_counter() - t
