@@ -196,11 +196,11 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
         t_start = time.perf_counter()
         ticks, status, reason = 0, Status.RUNNING, ""
         while ticks < cfg.max_ticks:
+            ctx.tick = ticks
             for f in pushes:
                 if f.tick == ticks:
                     env.push_object(f.values[0], f.values[1], np.deg2rad(f.values[2]) if len(f.values) > 2 else 0.0)
                     ctx.record("fault", fault=f.spec())
-            ctx.tick = ticks
             tree.tick()
             ticks += 1
             tracker.update(ticks)

@@ -13,6 +13,7 @@ Fixtures: `sim_env` (a seeded shape-sort scene with the iiwa, closed afterwards)
 recorded on first use and cached under $COMPSERVO_HOME/banks/testing_TASK_ROBOT_N), `skill_context` (both joined
 into the SkillContext the behaviours act with). The plain functions take any task, robot and seed.
 """
+import inspect
 import uuid
 from pathlib import Path
 
@@ -77,7 +78,7 @@ def prepare_node(cls, ctx: SkillContext | None = None, child=None, namespace: st
     ns = namespace or f"/test_{uuid.uuid4().hex[:8]}"
     port_names = set(cls.input_ports()) | set(cls.output_ports())
     kwargs = {k: v for k, v in ports.items() if k not in port_names}
-    if ctx is not None:
+    if "context" in inspect.signature(cls.__init__).parameters:
         kwargs["context"] = ctx
     if child is not None:
         kwargs["child"] = child

@@ -1,0 +1,122 @@
+"""Each behaviour and decorator driven against the simulator, through executive.testing."""
+import numpy as np
+import py_trees
+import pytest
+from py_trees.common import Status
+
+from executive.decorators import ReplanAfterPart, TickBudget
+from executive.episode import GraphCache
+from executive.testing import plan_for, prepare_node, tick_until
+from skills.behaviours import Gripper, MoveHome, PlanPath, PlanProgress, ServoPart
+from skills.servoing.tracking import TrackingConfig
+
+pytestmark = pytest.mark.slow
+
+
+def test_plan_path_writes_a_plan_over_the_three_skills(skill_context):
+    node = prepare_node(PlanPath, skill_context)
+    assert tick_until(node, Status.SUCCESS, max_ticks=1) == 1
+    progress = node.get_last_output("plan")
+    assert isinstance(progress, PlanProgress)
+    assert [n.part.skills for n in progress.plan.nodes] == [("locate",), ("grasp",), ("insert",)]
+    assert progress.layer == 0 and not progress.finished
+    assert skill_context.events[-1]["event"] == "plan" and skill_context.events[-1]["why"] == "initial"
+
+
+def test_plan_path_fails_with_the_reason_when_no_part_has_the_skill(skill_context):
+    # A shape-sort bank asked for the pick-and-place skill sequence: no part is labelled "place".
+    skill_context.make_graph = GraphCache(skill_context.demos, skill_context.make_graph.bank_dir, "pick_and_place")
+    node = prepare_node(PlanPath, skill_context)
+    node.tick_once()
+    assert node.status is Status.FAILURE
+    assert "no part in the bank carries the skill(s) place" in node.feedback_message
+
+
+def test_random_selection_follows_one_whole_demo(skill_context):
+    progress = plan_for(skill_context, partition=3, selection="random")
+    assert len({n.demo_id for n in progress.plan.nodes}) == 1
+    assert [n.part.index for n in progress.plan.nodes] == [0, 1, 2]
+
+
+def test_servo_part_converges_on_the_locate_part(skill_context, sim_env):
+    progress = plan_for(skill_context, partition=3)
+    node = prepare_node(ServoPart, skill_context, plan=progress)
+    ticks = tick_until(node, Status.SUCCESS, max_ticks=40, ctx=skill_context)
+    assert ticks > 1                       # one bounded servo step per tick, not the whole part at once
+    assert progress.layer == 1 and progress.completed == [progress.plan.nodes[0].key]
+    # The live camera now sees the shape where the demo saw it at the part's last keyframe (locate_high).
+    node_ = progress.plan.nodes[0]
+    kf = skill_context.demos[node_.demo_id].keyframes[node_.part.end]
+    obs = sim_env.robot.observe()
+    p_cam = np.linalg.inv(obs.T_world_cam) @ sim_env.object_pose()[:, 3]
+    u, v = (obs.intrinsics @ p_cam[:3])[:2] / p_cam[2]
+    ys, xs = np.nonzero(kf.mask)
+    assert np.hypot(u - xs.mean(), v - ys.mean()) < 8.0
+
+
+def test_replan_after_part_replans_the_remaining_skills_after_success(skill_context):
+    progress = plan_for(skill_context, partition=3)
+    servo = prepare_node(ServoPart, skill_context, plan=progress)
+    node = prepare_node(ReplanAfterPart, skill_context, child=servo, plan=progress, retries=2)
+    for tick in range(60):
+        skill_context.tick = tick
+        node.tick_once()
+        if progress.layer == 1:
+            break
+    assert node.status is Status.RUNNING
+    replans = [e for e in skill_context.events if e["event"] == "replan"]
+    assert len(replans) == 1 and replans[0]["layer"] == 1 and "done" in replans[0]["why"]
+    assert progress.start_layer == 1
+    assert [n.part.skills for n in progress.plan.nodes] == [("grasp",), ("insert",)]
+
+
+def test_replan_after_part_retries_without_the_failed_part_then_fails(skill_context):
+    # An impossible threshold and a one-iteration budget: every part fails at its first servo keyframe.
+    skill_context.tracking = TrackingConfig(threshold=1e-9, budget=1, grow_after=100)
+    progress = plan_for(skill_context, partition=3)
+    first = progress.current.key
+    servo = prepare_node(ServoPart, skill_context, plan=progress)
+    node = prepare_node(ReplanAfterPart, skill_context, child=servo, plan=progress, retries=1)
+    for tick in range(30):
+        skill_context.tick = tick
+        node.tick_once()
+        if node.status is Status.FAILURE:
+            break
+    assert node.status is Status.FAILURE
+    assert "after 1 retries" in node.feedback_message
+    events = [e["event"] for e in skill_context.events]
+    assert events.count("part_failed") == 2 and events.count("replan") == 1
+    retry = next(e for e in skill_context.events if e["event"] == "replan")
+    assert "failed (retry 1 of 1)" in retry["why"]
+    assert first in progress.failed and retry["parts"][0]["demo_id"] + "/0" != first
+
+
+def test_tick_budget_fails_at_its_count_and_stops_the_child():
+    child = py_trees.behaviours.Running(name="forever")
+    node = prepare_node(TickBudget, child=child, ticks=3)
+    with pytest.raises(AssertionError, match="ended FAILURE at tick 3"):
+        tick_until(node, Status.SUCCESS, max_ticks=10)
+    assert node.status is Status.FAILURE and "tick budget of 3" in node.feedback_message
+    assert child.status is Status.INVALID
+
+
+def test_tick_budget_passes_a_finished_child_through():
+    node = prepare_node(TickBudget, child=py_trees.behaviours.Success(name="ok"), ticks=3)
+    assert tick_until(node, Status.SUCCESS, max_ticks=1) == 1
+
+
+def test_gripper_and_move_home_act_in_one_tick(skill_context, sim_env):
+    close = prepare_node(Gripper, skill_context, action="close")
+    assert tick_until(close, Status.SUCCESS, max_ticks=1) == 1
+    assert sim_env.robot.gripper_opening() < 0.005
+    T_home = sim_env.robot.tcp_pose()
+    sim_env.robot.move_to(T_home @ np.array([[1, 0, 0, 0.05], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
+    home = prepare_node(MoveHome, skill_context)
+    assert tick_until(home, Status.SUCCESS, max_ticks=1) == 1
+    assert np.linalg.norm(sim_env.robot.tcp_pose()[:3, 3] - T_home[:3, 3]) < 1e-3
+
+
+def test_gripper_rejects_an_unknown_action(skill_context):
+    from robots.errors import CompservoError
+    with pytest.raises(CompservoError, match="action must be 'open' or 'close'"):
+        Gripper(name="g", context=skill_context, action="squeeze")

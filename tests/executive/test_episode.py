@@ -1,0 +1,102 @@
+"""Whole episodes: the result's fields, reproducibility, a tree written here from the shipped nodes, faults."""
+import json
+
+import numpy as np
+import pytest
+
+from executive.episode import EpisodeConfig, run_episode
+from executive.faults import FaultyCamera, parse_fault
+from robots.errors import CompservoError
+
+pytestmark = pytest.mark.slow
+
+
+def _without_wall(result: dict) -> str:
+    def strip(o):
+        if isinstance(o, dict):
+            return {k: strip(v) for k, v in o.items() if "wall" not in k}
+        if isinstance(o, list):
+            return [strip(v) for v in o]
+        return o
+    return json.dumps(strip(result), sort_keys=True)
+
+
+def test_shape_sort_episode_succeeds_and_reports_every_plan_and_part(small_bank):
+    r = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=0))
+    assert r["success"] and r["tree_status"] == "SUCCESS" and r["failure_reason"] == ""
+    assert r["stages"] == {"position": True, "grasp": True, "orientation": True, "success": True}
+    assert [p["why"] for p in r["plans"]][0] == "initial" and len(r["plans"]) == 3   # initial + after parts 1, 2
+    assert [p["event"] for p in r["parts"]] == ["part_done"] * 3
+    assert [p["skills"] for p in r["parts"]] == [["locate"], ["grasp"], ["insert"]]
+    assert r["ticks"] > 3 and r["sim_seconds"] > 1.0 and r["wall_seconds"] > 0
+    json.dumps(r)                                           # JSON-ready as it is
+
+
+def test_same_seed_twice_gives_the_same_result_apart_from_wall_times(small_bank):
+    a = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=3))
+    b = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=3))
+    assert _without_wall(a) == _without_wall(b)
+
+
+def test_a_tree_written_here_from_shipped_nodes_runs(small_bank, tmp_path):
+    # Home first, then a 2-P plan followed with replanning, then release and home again.
+    tree = tmp_path / "sort_then_home.xml"
+    tree.write_text('''<root BTCPP_format="4" main_tree_to_execute="SortThenHome">
+      <BehaviorTree ID="SortThenHome" task="shape_sort" partition="2">
+        <Sequence name="sort_then_home">
+          <MoveHome name="home_first"/>
+          <PlanPath name="plan" partition="{partition}" similarity="keypoints" plan="{plan}"/>
+          <ReplanAfterPart name="parts" retries="1" plan="{plan}"><ServoPart name="servo" plan="{plan}"/></ReplanAfterPart>
+          <Gripper name="release" action="open"/>
+          <MoveHome name="home_last"/>
+        </Sequence>
+      </BehaviorTree></root>''')
+    r = run_episode(EpisodeConfig(tree, bank=small_bank, seed=1))
+    assert r["success"], r["failure_reason"]
+    assert [e["event"] for e in r["events"]] == ["home", "gripper", "home"]
+    assert [p["skills"] for p in r["parts"]] == [["locate", "grasp"], ["insert"]]
+
+
+def test_the_tick_budget_of_the_episode_ends_it(small_bank):
+    r = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=0, max_ticks=3))
+    assert not r["success"] and r["ticks"] == 3
+    assert r["failure_reason"] == "episode tick budget of 3 spent"
+
+
+def test_a_push_is_applied_at_its_tick_and_logged(small_bank):
+    r = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=0, max_ticks=4,
+                                  faults=[parse_fault("push@2:0.03,-0.02,10")]))
+    assert [e for e in r["events"] if e["event"] == "fault"] == [{"tick": 2, "event": "fault",
+                                                                  "fault": "push@2:0.03,-0.02,10"}]
+    assert r["faults"] == ["push@2:0.03,-0.02,10"]
+
+
+def test_wrong_task_bank_and_bad_goal_size_are_clear_errors(small_bank):
+    with pytest.raises(CompservoError, match="is a shape_sort bank but the tree's task is pick_and_place"):
+        run_episode(EpisodeConfig("pick_and_place", bank=small_bank))
+    from skills.vision.similarity import Frame
+    with pytest.raises(CompservoError, match="goal image is 64x48 but the bank's frames are 256x256"):
+        run_episode(EpisodeConfig("shape_sort", bank=small_bank, goal=Frame(np.zeros((48, 64, 3), np.uint8), None, None)))
+
+
+def test_faulty_camera_drops_frames_and_punches_depth_holes(sim_env):
+    cam = FaultyCamera(sim_env.robot, [parse_fault("drop:1"), parse_fault("holes:1,10")], seed=0)
+    first = cam.observe()
+    assert (first.depth == 0).sum() > 200 and cam.holed == 1
+    again = cam.observe()                                    # every later frame is "lost": the previous one again
+    assert again is first and cam.dropped == 1
+    assert cam.tcp_pose().shape == (4, 4)                   # everything else passes through
+
+
+def test_push_moves_the_target_shape_on_the_table(sim_env):
+    before = sim_env.object_pose()
+    sim_env.push_object(0.03, -0.02, np.deg2rad(10))
+    after = sim_env.object_pose()
+    assert np.allclose(after[:2, 3] - before[:2, 3], [0.03, -0.02], atol=2e-3)
+    assert abs(after[2, 3] - before[2, 3]) < 2e-3              # settled back onto the table
+
+
+@pytest.mark.parametrize("text", ["push@x:1,2", "push@3:1", "drop:2", "holes:0.5,-1", "wobble:1"])
+def test_bad_fault_specs_are_rejected(text):
+    with pytest.raises(CompservoError, match="bad fault"):
+        parse_fault(text)

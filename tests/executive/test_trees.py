@@ -1,0 +1,84 @@
+"""Tree files: the shipped trees load and render; bad files fail naming the file, the node and the port."""
+import pytest
+
+from executive.testing import prepare_node
+from executive.tree_render import render_tree
+from executive.trees import TREES_DIR, TreeError, load_tree, tree_inputs
+
+SHIPPED = sorted(p.stem for p in TREES_DIR.glob("*.xml"))
+
+
+def test_the_four_trees_ship():
+    assert {"shape_sort", "pick_and_place", "flowcontrol", "selection_1p"} <= set(SHIPPED)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_tree_loads_and_renders(name, tmp_path):
+    root = load_tree(name)
+    kinds = {type(n).__name__ for n in root.iterate()}
+    assert {"PlanPath", "ServoPart", "TickBudget"} <= kinds
+    assert ("ReplanAfterPart" in kinds) == (name in ("shape_sort", "pick_and_place"))
+    for suffix in (".png", ".svg", ".dot"):
+        out = render_tree(root, tmp_path / f"{name}{suffix}")
+        assert out.stat().st_size > 200
+    assert "digraph" in (tmp_path / f"{name}.dot").read_text()
+    assert tree_inputs(TREES_DIR / f"{name}.xml")["task"] in ("shape_sort", "pick_and_place")
+
+
+def test_inputs_override_the_tree_defaults():
+    root = load_tree("shape_sort", inputs={"partition": "2", "similarity": "keypoints"})
+    plan_path = next(n for n in root.iterate() if type(n).__name__ == "PlanPath")
+    plan_path.setup()
+    assert plan_path.get_input("partition") == 2 and plan_path.get_input("similarity") == "keypoints"
+
+
+def test_an_input_the_tree_does_not_declare_is_rejected():
+    with pytest.raises(TreeError, match="has no input colour"):
+        load_tree("shape_sort", inputs={"colour": "red"})
+
+
+def _write(tmp_path, body: str, name="t.xml"):
+    p = tmp_path / name
+    p.write_text(f'<root BTCPP_format="4" main_tree_to_execute="T"><BehaviorTree ID="T" task="shape_sort">'
+                 f'{body}</BehaviorTree></root>')
+    return p
+
+
+@pytest.mark.parametrize("body, message", [
+    ('<Sequence><Teleport name="beam"/></Sequence>', "node <Teleport> 'beam': unknown node"),
+    ('<Sequence><ServoPart name="servo"/></Sequence>', "node <ServoPart> 'servo': missing port 'plan'"),
+    ('<Sequence><PlanPath name="p" partitions="3" plan="{plan}"/></Sequence>',
+     "node <PlanPath> 'p': unknown port 'partitions'"),
+    ('<Sequence><PlanPath name="p" partition="three" plan="{plan}"/></Sequence>',
+     "node <PlanPath> 'p': port 'partition'='three' is not a valid int"),
+    ('<TickBudget name="b" ticks="many"><ServoPart plan="{plan}"/></TickBudget>',
+     "node <TickBudget> 'b': port 'ticks'='many' is not a valid int"),
+    ('<ReplanAfterPart name="r" retries="{n}" plan="{plan}"><ServoPart plan="{plan}"/></ReplanAfterPart>',
+     "'retries' is a constant parameter, not a port"),
+])
+def test_bad_tree_names_file_node_and_port(tmp_path, body, message):
+    path = _write(tmp_path, body)
+    with pytest.raises(TreeError) as e:
+        load_tree(path)
+    assert str(path) in str(e.value) and message in str(e.value)
+
+
+def test_malformed_and_missing_files(tmp_path):
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<root><BehaviorTree ID='T'><Sequence></root>")
+    with pytest.raises(TreeError, match=r"bad.xml: malformed XML"):
+        load_tree(bad)
+    with pytest.raises(TreeError, match=r"nope.xml not found \(shipped trees: .*shape_sort"):
+        load_tree(tmp_path / "nope.xml")
+
+
+def test_a_decorator_with_two_children_is_a_tree_error(tmp_path):
+    path = _write(tmp_path, '<TickBudget ticks="3"><ServoPart plan="{plan}"/><ServoPart plan="{plan}"/></TickBudget>')
+    with pytest.raises(TreeError, match="exactly 1 child"):
+        load_tree(path)
+
+
+def test_prepare_node_wires_given_ports_and_keeps_defaults():
+    from skills.behaviours import PlanPath
+    node = prepare_node(PlanPath, None, partition=1)
+    assert node.get_input("partition") == 1 and node.get_input("similarity") == "fs"
