@@ -494,7 +494,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default=None, help="task scene (default: the tree's task attribute)")
     p.add_argument("--bank", default=None, help="bank folder (default: $COMPSERVO_HOME/banks/TASK_ROBOT)")
     p.add_argument("--goal", default=None, help="goal image: PNG (RGB) or .npz with rgb[, depth, K]")
-    p.add_argument("--seed", type=int, default=0, help="scene seed (default: 0)")
+    p.add_argument("--seed", type=int, default=1000,
+                   help="scene seed (default: 1000, a scene unlike any demo of the default bank, seeds 0-9)")
     p.add_argument("--partition", type=int, default=None, choices=(1, 2, 3),
                    help="parts per demo (default: the tree's partition input)")
     p.add_argument("--similarity", default=None, choices=("fs", "keypoints", "vinn"),

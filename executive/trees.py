@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -33,7 +34,15 @@ from skills.behaviours import BEHAVIOURS, SkillContext
 
 NODES = {cls.__name__: cls for cls in (*BEHAVIOURS, *DECORATORS)}
 _STRUCTURAL = {"root", "behaviortree", "subtree", "subtreeplus", "treenodesmodel"}
-TREES_DIR = Path(__file__).resolve().parent.parent / "trees"
+
+
+def _shipped_trees_dir() -> Path:
+    """trees/ beside the sources (a checkout, an editable install), else where `pip install .` put them."""
+    here = Path(__file__).resolve().parent.parent / "trees"
+    return here if here.is_dir() else Path(sys.prefix) / "share" / "compservo" / "trees"
+
+
+TREES_DIR = _shipped_trees_dir()
 
 
 class TreeError(CompservoError):

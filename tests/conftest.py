@@ -10,6 +10,9 @@ from scipy.spatial.transform import Rotation
 
 from skills.memory import Demonstration, Keyframe
 
+# sim_env, small_bank, skill_context: the fixtures users get for testing nodes against the simulator.
+pytest_plugins = ["executive.testing"]
+
 NAMES = ("start", "locate_high", "pre_grasp", "grasp", "gripper_close",
          "lift", "over_target", "insert", "gripper_open", "retreat")
 FRAMES = (0, 4, 9, 13, 16, 20, 25, 30, 33, 39)
