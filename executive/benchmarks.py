@@ -124,3 +124,66 @@ def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) 
     out["steps"] = len(t["compute"])
     out["steps_with_prior"] = priors
     return out
+
+
+def bench_episode(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", progress=None) -> dict:
+    """Median shape-sort episode wall time on one core (default bank, tree shape_sort) and where it goes.
+
+    Wall times come from plain runs; the shares from the same episodes run again under cProfile (which slows
+    Python code a little more than the C++ renderer and physics, so the shares lean slightly towards Python).
+    Render = TinyRenderer calls, physics = stepSimulation, flow = DIS inside frame alignment, prior = the coarse
+    object/scene motion priors, fit = RANSAC, planning = graph queries (their FS flow included).
+    """
+    import cProfile
+    import pstats
+
+    from executive.episode import EpisodeConfig, run_episode
+
+    walls, successes, totals = [], [], {}
+    with single_thread():
+        for e in range(episodes):
+            cfg = EpisodeConfig("shape_sort", robot=robot, seed=seed + e)
+            r = run_episode(cfg)
+            walls.append(r["wall_seconds_ticking"])
+            successes.append(r["success"])
+            prof = cProfile.Profile()
+            prof.enable()
+            run_episode(cfg)
+            prof.disable()
+            for name, secs in _episode_buckets(pstats.Stats(prof)).items():
+                totals[name] = totals.get(name, 0.0) + secs
+            if progress is not None:
+                progress.update(1)
+    whole = totals.pop("_total")
+    shares = {k: v / whole for k, v in totals.items()}
+    shares["other"] = max(0.0, 1.0 - sum(shares.values()))
+    return {"episodes": episodes, "first_seed": seed, "robot": robot, "success_rate": float(np.mean(successes)),
+            "median_episode_wall_seconds_one_core": float(np.median(walls)),
+            "wall_seconds": [round(w, 3) for w in walls], "shares": shares, "machine": machine()}
+
+
+def _episode_buckets(stats) -> dict[str, float]:
+    """Seconds per bucket from a profile of one episode (see bench_episode)."""
+    def cum(pred, caller=None) -> float:
+        total = 0.0
+        for (file, _, func), (_, _, _, ct, callers) in stats.stats.items():
+            if not pred(file, func):
+                continue
+            if caller is None:
+                total += ct
+            else:
+                total += sum(c[3] for (cf, _, cfn), c in callers.items() if caller(cf, cfn))
+        return total
+    in_alignment = lambda f, fn: f.endswith("alignment.py")  # noqa: E731
+    out = {
+        "render": cum(lambda f, fn: "getCameraImage" in fn),
+        "physics": cum(lambda f, fn: "stepSimulation" in fn),
+        "flow": cum(lambda f, fn: f.endswith("flow.py") and fn == "flow", caller=in_alignment),
+        "prior": cum(lambda f, fn: f.endswith("global_motion.py") and fn in ("object_similarity", "estimate"),
+                     caller=in_alignment),
+        "fit": cum(lambda f, fn: f.endswith("rigid.py") and fn in ("ransac_rigid", "ransac_yaw"),
+                   caller=in_alignment),
+        "planning": cum(lambda f, fn: f.endswith("behaviours.py") and fn == "make_plan"),
+    }
+    out["_total"] = cum(lambda f, fn: f.endswith("trees.py") and fn == "tick" and "py_trees" in f)
+    return out

@@ -200,33 +200,6 @@ def cmd_bench_servo(args) -> int:
     return 0
 
 
-def _load_goal(path: str, size: tuple[int, int]):
-    """A goal frame from a PNG (RGB only) or an .npz with rgb (and depth, K for keypoints)."""
-    import cv2
-    import numpy as np
-
-    from skills.vision.similarity import Frame
-    p = Path(path)
-    if not p.exists():
-        raise CompservoError(f"goal image {p} not found")
-    if p.suffix == ".npz":
-        with np.load(p, allow_pickle=False) as z:
-            if "rgb" not in z:
-                raise CompservoError(f"goal file {p} has no 'rgb' array")
-            rgb = z["rgb"]
-            depth = z["depth"].astype(np.float32) if "depth" in z else None
-            K = z["K"].astype(np.float64) if "K" in z else None
-    else:
-        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise CompservoError(f"goal image {p} is not a readable image")
-        rgb, depth, K = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), None, None
-    if rgb.shape[:2] != size or rgb.dtype != np.uint8:
-        raise CompservoError(f"goal image {p} is {rgb.shape[1]}x{rgb.shape[0]} {rgb.dtype}; the bank's frames are "
-                             f"{size[1]}x{size[0]} uint8")
-    return Frame(np.ascontiguousarray(rgb), depth, K)
-
-
 def _similarity(args):
     from skills.vision.similarity import make_similarity
     if args.similarity == "vinn":
@@ -238,6 +211,7 @@ def _similarity(args):
 def cmd_graph(args) -> int:
     import numpy as np
 
+    from executive.episode import load_goal
     from skills.memory import Bank
     from skills.planning import DemoGraph
     from skills.vision.similarity import Frame
@@ -249,7 +223,7 @@ def cmd_graph(args) -> int:
     with _progress(len(demos) * 2, "graph edges") as bar:
         bar.unit = "row"
         graph = DemoGraph(demos, args.partition, sim, cache_path=Path(args.bank) / "graph_cache.h5", progress=bar)
-    goal = _load_goal(args.goal, first.image_size) if args.goal else None
+    goal = load_goal(args.goal, first.image_size) if args.goal else None
     from robots.sim.scenes import make_env
     env = make_env(first.task, first.robot)
     try:
@@ -312,7 +286,7 @@ def _episode_lines(r: dict) -> list[str]:
 
 
 def cmd_run(args) -> int:
-    from executive.episode import EpisodeConfig, run_episode
+    from executive.episode import EpisodeConfig, load_goal, run_episode
     from executive.faults import parse_fault
     from executive.trees import resolve_tree_path
 
@@ -326,7 +300,7 @@ def cmd_run(args) -> int:
         # Goal images must match the camera the bank was recorded with: the robot's camera size.
         from robots.config import load_robot_spec
         cam = load_robot_spec(args.robot).camera
-        goal = _load_goal(args.goal, (cam.height, cam.width))
+        goal = load_goal(args.goal, (cam.height, cam.width))
     inputs = {k: str(v) for k, v in (("partition", args.partition), ("similarity", args.similarity)) if v is not None}
     cfg = EpisodeConfig(path, robot=args.robot, task=args.task, bank=args.bank, goal=goal, seed=args.seed,
                         inputs=inputs, faults=[parse_fault(f) for f in args.fault], max_ticks=args.max_ticks)
@@ -362,6 +336,56 @@ def cmd_tree(args) -> int:
         payload["rendered"] = str(render_tree(root, args.render))
         lines.append(f"rendered {args.render}")
     _emit(args, payload, lines)
+    return 0
+
+
+def _csv(text: str, cast=str) -> list:
+    try:
+        return [cast(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise CompservoError(f"cannot read the list '{text}'") from None
+
+
+def cmd_eval(args) -> int:
+    from executive.evaluation import run_sweep, summarise, write_outputs
+    from executive.experiments import EVAL_BANK_SEED, eval_bank, grid, run_preset
+
+    if args.preset:
+        result = run_preset(args.preset, out=args.out, episodes=args.episodes or 40, executor=args.executor,
+                            workers=args.workers, address=args.address)
+        points = result["points"]
+        lines = [f"preset {args.preset}: wrote docs/results/{args.preset}.json and .png"]
+    else:
+        if not (args.task and args.out):
+            raise CompservoError("eval needs --task and --out (or --preset NAME)")
+        if args.task not in TASKS:
+            raise CompservoError(f"unknown task '{args.task}'; choose one of: {', '.join(TASKS)}")
+        demos = _csv(args.demos, int)
+        bank = args.bank or eval_bank(f"{args.task}_{args.robot}", args.task, args.robot, max(demos),
+                                      EVAL_BANK_SEED)
+        from executive.faults import parse_fault
+        faults = tuple(parse_fault(f).spec() for f in args.fault)
+        specs = grid(args.tree or [args.task], args.task, args.robot, bank, _csv(args.partitions, int), demos,
+                     _csv(args.similarity), args.episodes or 10, args.seed, faults)
+        rows = run_sweep(specs, args.out, executor=args.executor, workers=args.workers, address=args.address)
+        points = summarise(rows)
+        files = write_outputs(points, args.out, title=f"{args.task} on the {args.robot}")
+        lines = [f"wrote {files['json']}, {files['csv']}, {files['png']}"]
+    for p in points:
+        lines.append(f"  {p['label']}: {p['success_rate']:.0%} of {p['episodes']}")
+    _emit(args, {"points": [{"label": p["label"], "success_rate": p["success_rate"], "episodes": p["episodes"]}
+                            for p in points]}, lines)
+    return 0
+
+
+def cmd_bench_episode(args) -> int:
+    from executive.benchmarks import bench_episode
+    with _progress(args.episodes, "episodes") as bar:
+        r = bench_episode(args.episodes, args.seed, args.robot, progress=bar)
+    lines = [f"shape-sort episode on one core: median {r['median_episode_wall_seconds_one_core']:.2f} s wall over "
+             f"{r['episodes']} episodes ({r['success_rate']:.0%} succeeded)",
+             "  share: " + ", ".join(f"{k} {v:.0%}" for k, v in r["shares"].items())]
+    _emit(args, r, lines)
     return 0
 
 
@@ -515,6 +539,31 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.set_defaults(func=cmd_tree)
 
+    p = sub.add_parser("eval", help="evaluation sweeps and the paper's experiments (presets)",
+                       description="Run episodes over trees x partitions x demos x similarities, appending each "
+                                   "result to OUT/results.jsonl (a rerun resumes), then write summary.json, "
+                                   "summary.csv and success.png. --preset runs one of the paper's experiments.")
+    p.add_argument("--preset", default=None, choices=("e1", "e2", "e3", "e4", "faults"),
+                   help="a paper experiment: writes docs/results/NAME.json and NAME.png")
+    p.add_argument("--task", default=None, help=f"task: {' or '.join(TASKS)}")
+    p.add_argument("--robot", default="iiwa", help=f"robot: {' or '.join(ROBOTS)} (default: iiwa)")
+    p.add_argument("--tree", action="append", default=None,
+                   help="tree file or shipped name (repeatable; default: the task's tree)")
+    p.add_argument("--bank", default=None, help="bank folder (default: an evaluation bank recorded from seeds 20000+)")
+    p.add_argument("--partitions", default="3", help="comma list, e.g. 1,2,3 (default: 3)")
+    p.add_argument("--demos", default="10", help="comma list of bank sizes (the bank's first N demos; default: 10)")
+    p.add_argument("--similarity", default="fs", help="comma list of fs, keypoints, vinn (default: fs)")
+    p.add_argument("--episodes", type=int, default=None, help="episodes per point (default: 10; presets: 40)")
+    p.add_argument("--seed", type=int, default=30000, help="first episode seed (default: 30000)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="inject a fault in every episode (repeatable): push@TICK:DX,DY[,DYAW_DEG] | drop:P | holes:P[,R]")
+    p.add_argument("--workers", type=int, default=2, help="local worker processes (default: 2)")
+    p.add_argument("--executor", default="local", choices=("local", "ray"), help="local process pool or Ray")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray instance)")
+    p.add_argument("--out", default=None, help="output folder (results.jsonl, summary.json/.csv, success.png)")
+    common(p, "print success rate and count per point as one JSON object on the last line")
+    p.set_defaults(func=cmd_eval)
+
     p = sub.add_parser("train-encoder", help="train the VINN-style encoder on a bank's own frames (CPU)")
     p.add_argument("bank", help="bank folder; the encoder is saved beside its demos")
     p.add_argument("--seed", type=int, default=0)
@@ -541,6 +590,12 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--synthetic", type=int, default=1000)
     common(q)
     q.set_defaults(func=cmd_bench_plan)
+    q = bsub.add_parser("episode", help="median shape-sort episode wall time on one core, and where it goes")
+    q.add_argument("--episodes", type=int, default=5)
+    q.add_argument("--seed", type=int, default=1000)
+    q.add_argument("--robot", default="iiwa")
+    common(q)
+    q.set_defaults(func=cmd_bench_episode)
     q = bsub.add_parser("servo", help="time per servo step: flow, fit, IK + smoothing, render, physics")
     q.add_argument("--robot", default="iiwa", help="robot (default: iiwa)")
     q.add_argument("--trials", type=int, default=10, help="servo runs per preset (default: 10)")
@@ -552,9 +607,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _check_counts(args) -> None:
-    for name in ("demos", "episodes", "trials", "iterations", "queries", "synthetic", "max_ticks"):
+    for name in ("demos", "episodes", "trials", "iterations", "queries", "synthetic", "max_ticks", "workers"):
         v = getattr(args, name, None)
-        if v is not None and v < 1:
+        if isinstance(v, int) and v < 1:
             raise CompservoError(f"--{name} must be at least 1, got {v}")
 
 

@@ -40,6 +40,7 @@ class EpisodeConfig:
     robot: str = "iiwa"
     task: str | None = None              # default: the tree's task attribute
     bank: str | Path | None = None       # default: $COMPSERVO_HOME/banks/TASK_ROBOT (recorded when missing)
+    demo_limit: int | None = None        # use only the bank's first N demos (by id)
     goal: Frame | None = None
     seed: int = 0
     inputs: dict[str, str] = field(default_factory=dict)    # tree inputs, e.g. {"partition": "2"}
@@ -49,10 +50,13 @@ class EpisodeConfig:
     scene: dict = field(default_factory=dict)              # extra SceneConfig fields (e.g. objects)
 
 
-def open_bank(folder: Path, task: str, robot: str) -> dict[str, Demonstration]:
-    """The bank's demos, checked to be of this robot and to include this task's demos."""
+def open_bank(folder: Path, task: str, robot: str, limit: int | None = None) -> dict[str, Demonstration]:
+    """The bank's demos (its first `limit` by id), checked to be of this robot and to include this task's demos."""
     bank = Bank.open(folder)
-    demos = {i: d for i, d in bank}
+    ids = bank.ids[:limit] if limit is not None else bank.ids
+    if limit is not None and len(ids) < limit:
+        raise CompservoError(f"bank {folder} has {len(ids)} demos, fewer than the {limit} asked for")
+    demos = {i: bank.load(i) for i in ids}
     if not demos:
         raise CompservoError(f"bank {folder} has no demonstrations")
     robots = sorted({d.robot for d in demos.values()})
@@ -79,6 +83,30 @@ def ensure_default_bank(task: str, robot: str, progress_factory=None) -> Path:
             if bar is not None:
                 bar.close()
     return folder
+
+
+def load_goal(path: str | Path, size: tuple[int, int]) -> Frame:
+    """A goal frame from a PNG (RGB only) or an .npz with rgb (and depth, K for keypoints)."""
+    import cv2
+    p = Path(path)
+    if not p.exists():
+        raise CompservoError(f"goal image {p} not found")
+    if p.suffix == ".npz":
+        with np.load(p, allow_pickle=False) as z:
+            if "rgb" not in z:
+                raise CompservoError(f"goal file {p} has no 'rgb' array")
+            rgb = z["rgb"]
+            depth = z["depth"].astype(np.float32) if "depth" in z else None
+            K = z["K"].astype(np.float64) if "K" in z else None
+    else:
+        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise CompservoError(f"goal image {p} is not a readable image")
+        rgb, depth, K = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), None, None
+    if rgb.shape[:2] != size or rgb.dtype != np.uint8:
+        raise CompservoError(f"goal image {p} is {rgb.shape[1]}x{rgb.shape[0]} {rgb.dtype}; the bank's frames are "
+                             f"{size[1]}x{size[0]} uint8")
+    return Frame(np.ascontiguousarray(rgb), depth, K)
 
 
 class GraphCache:
@@ -176,7 +204,7 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
     from robots.config import load_robot_spec
     load_robot_spec(cfg.robot)            # unknown robot -> a clear error before anything is built
     bank_dir = Path(cfg.bank) if cfg.bank else ensure_default_bank(task, cfg.robot, progress_factory)
-    demos = open_bank(bank_dir, task, cfg.robot)
+    demos = open_bank(bank_dir, task, cfg.robot, cfg.demo_limit)
     first = next(iter(demos.values())).keyframes[0]
     if cfg.goal is not None and cfg.goal.size != first.image_size:
         raise CompservoError(f"goal image is {cfg.goal.size[1]}x{cfg.goal.size[0]} but the bank's frames are "

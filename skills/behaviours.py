@@ -12,7 +12,7 @@ episode's `SkillContext`, given to each node's constructor (the tree loader bind
 import logging
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import py_trees
@@ -22,6 +22,7 @@ from py_trees.ports import PortInformation, PortsMixin
 from robots.errors import CompservoError
 from robots.protocol import Robot
 from skills.memory import Demonstration, partition
+from skills.memory.parts import Part
 from skills.planning import DemoGraph
 from skills.planning.graph import Node, Plan
 from skills.servoing.alignment import AlignmentConfig
@@ -176,8 +177,25 @@ class ServoPart(PortsMixin, py_trees.behaviour.Behaviour):
             return
         self.node = progress.current
         self.started_tick = self.ctx.tick
-        self.servo = PartServo(self.ctx.robot, self.ctx.demos[self.node.demo_id], self.node.part, self.ctx.flow,
-                               self.ctx.alignment, self.ctx.tracking)
+        self.servo = PartServo(self.ctx.robot, self.ctx.demos[self.node.demo_id], self._servoed(progress),
+                               self.ctx.flow, self.ctx.alignment, self.ctx.tracking)
+
+    def _servoed(self, progress: PlanProgress) -> Part:
+        """The part, or all of it but its end when the next part starts on another reference object.
+
+        A part's end keyframe is where the next part begins. When both are views of the same object (the
+        sorter, say) servoing to this demo's end first is harmless; when the next part comes from a demo of
+        another task (a shape-sort grasp before a pick-and-place placement), this end view shows an object that
+        is not in the scene, and the next part's own start keyframe must take over.
+        """
+        part = self.node.part
+        i = progress.layer - progress.start_layer
+        if i + 1 >= len(progress.plan.nodes) or part.end == part.start:
+            return part
+        nxt = progress.plan.nodes[i + 1]
+        end_label = self.ctx.demos[self.node.demo_id].keyframes[part.end].mask_label
+        next_label = self.ctx.demos[nxt.demo_id].keyframes[nxt.part.start].mask_label
+        return part if end_label == next_label else replace(part, end=part.end - 1)
 
     def update(self) -> Status:
         if self.servo is None:

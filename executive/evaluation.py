@@ -1,0 +1,271 @@
+"""Evaluation sweeps: many episodes over a grid of configurations, resumable, on a local pool or on Ray.
+
+A sweep is a list of `EpisodeSpec`s (one episode each: tree, bank, demos, partition, similarity, faults, goal,
+seed), grouped into points by `label`. Every finished episode is appended as one JSON line to OUT/results.jsonl;
+a sweep started again with the same OUT skips the episodes already there, so an interrupted sweep resumes without
+redoing or losing any. Episodes are deterministic given their spec, and the graph edges are built once in the
+driver before any worker starts, so results are the same whichever executor ran them and in whatever order.
+Outputs: OUT/summary.json, OUT/summary.csv (one row per point) and OUT/success.png.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import multiprocessing
+import os
+import sys
+from collections.abc import Iterable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robots.errors import CompservoError
+
+EXECUTORS = ("local", "ray")
+STAGES = ("position", "grasp", "orientation", "success")
+RESULTS_FILE = "results.jsonl"
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    label: str                        # the point (configuration) this episode belongs to
+    tree: str
+    task: str
+    robot: str
+    bank: str
+    seed: int
+    demos: int | None = None          # the bank's first N demos
+    partition: int | None = None      # None: the tree's own input
+    similarity: str | None = None
+    faults: tuple[str, ...] = ()
+    goal: str | None = None           # .npz goal frame
+    scene: tuple[tuple[str, object], ...] = ()   # extra scene fields, e.g. (("objects", (...)),)
+    max_ticks: int = 600
+    params: tuple[tuple[str, object], ...] = field(default=())   # what the point varies, for tables and plots
+
+    @property
+    def key(self) -> str:
+        return f"{self.label}|seed={self.seed}"
+
+
+def run_spec(spec: EpisodeSpec) -> dict:
+    """One episode of a sweep; a compact row (the full episode result minus plans and events)."""
+    from executive.episode import EpisodeConfig, load_goal, run_episode
+    from executive.faults import parse_fault
+    inputs = {k: str(v) for k, v in (("partition", spec.partition), ("similarity", spec.similarity)) if v is not None}
+    goal = None
+    if spec.goal:
+        from robots.config import load_robot_spec
+        cam = load_robot_spec(spec.robot).camera
+        goal = load_goal(spec.goal, (cam.height, cam.width))
+    scene = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.scene}
+    r = run_episode(EpisodeConfig(spec.tree, robot=spec.robot, task=spec.task, bank=spec.bank,
+                                  demo_limit=spec.demos, goal=goal, seed=spec.seed, inputs=inputs,
+                                  faults=[parse_fault(f) for f in spec.faults], max_ticks=spec.max_ticks,
+                                  scene=scene))
+    return {"key": spec.key, "label": spec.label, "seed": spec.seed, **dict(spec.params),
+            "success": r["success"], "stages": r["stages"], "ticks": r["ticks"], "sim_seconds": r["sim_seconds"],
+            "wall_seconds": r["wall_seconds"], "failure_reason": r["failure_reason"],
+            "replans": sum(p["why"] != "initial" for p in r["plans"]),
+            "failed_parts": sum(e["event"] == "part_failed" for e in r["parts"]),
+            "chosen": [[f"{p['demo_id']}/{p['part']}" for p in e["parts"]] for e in r["plans"]][:1]}
+
+
+# --- executors ------------------------------------------------------------------------------------------------------
+def _worker_init() -> None:
+    # One thread per worker: the workers are the parallelism.
+    import cv2
+    import torch
+    cv2.setNumThreads(1)
+    torch.set_num_threads(1)
+    os.environ["OMP_NUM_THREADS"] = "1"
+
+
+def local_results(specs: list[EpisodeSpec], workers: int) -> Iterator[dict]:
+    if workers <= 1:
+        _worker_init()
+        for s in specs:
+            yield run_spec(s)
+        return
+    ctx = multiprocessing.get_context("spawn")     # fresh interpreters: no inherited PyBullet or thread state
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
+        futures = [pool.submit(run_spec, s) for s in specs]
+        for f in as_completed(futures):
+            yield f.result()
+
+
+def ray_results(specs: list[EpisodeSpec], address: str | None) -> Iterator[dict]:
+    try:
+        import ray
+    except ImportError:
+        raise CompservoError("the Ray executor needs Ray: pip install 'compservo[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        # A cluster's nodes need compservo installed and the banks on a path they all see.
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    try:
+        task = ray.remote(num_cpus=1)(_ray_run)
+        pending = [task.remote(s) for s in specs]
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _ray_run(spec: EpisodeSpec) -> dict:
+    _worker_init()
+    return run_spec(spec)
+
+
+# --- the sweep --------------------------------------------------------------------------------------------------------
+def read_results(out: Path) -> list[dict]:
+    path = out / RESULTS_FILE
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            pass        # a line cut short by an interruption: that episode runs again
+    return rows
+
+
+def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local", workers: int = 2,
+              address: str | None = None, progress: bool = True) -> list[dict]:
+    """Run every spec not yet in OUT/results.jsonl; returns all rows of these specs (old and new)."""
+    if executor not in EXECUTORS:
+        raise CompservoError(f"unknown executor '{executor}'; choose one of: {', '.join(EXECUTORS)}")
+    keys = [s.key for s in specs]
+    if len(set(keys)) != len(keys):
+        raise CompservoError("the sweep has two episodes with the same label and seed")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    wanted = set(keys)
+    done = {r["key"]: r for r in read_results(out) if r.get("key") in wanted}
+    todo = [s for s in specs if s.key not in done]
+    prebuild_graphs(todo)
+    from tqdm import tqdm
+    bar = tqdm(total=len(specs), initial=len(done), desc="episodes", unit="ep", file=sys.stderr,
+               disable=not progress or None)
+    results = local_results(todo, workers) if executor == "local" else ray_results(todo, address)
+    with open(out / RESULTS_FILE, "a") as f:
+        for row in results:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+            done[row["key"]] = row
+            bar.update(1)
+            bar.set_postfix_str(_running_rates(done.values()), refresh=False)
+    bar.close()
+    return [done[k] for k in keys]
+
+
+def _running_rates(rows: Iterable[dict], limit: int = 4) -> str:
+    by: dict[str, list[bool]] = {}
+    for r in rows:
+        by.setdefault(r["label"], []).append(r["success"])
+    items = list(by.items())[-limit:]
+    return " ".join(f"{k}: {np.mean(v):.0%}/{len(v)}" for k, v in items)
+
+
+def prebuild_graphs(specs: list[EpisodeSpec]) -> None:
+    """Build (and cache in each bank) every graph the specs will use, so workers only read the edge caches."""
+    from executive.episode import GraphCache, open_bank
+    from executive.trees import resolve_tree_path, tree_inputs
+    seen = set()
+    for s in specs:
+        inputs = tree_inputs(resolve_tree_path(s.tree))
+        parts = int(s.partition or inputs.get("partition", 3))
+        sim = s.similarity or inputs.get("similarity", "fs")
+        key = (s.bank, s.demos, s.task, s.robot, parts, sim)
+        if key in seen:
+            continue
+        seen.add(key)
+        demos = open_bank(Path(s.bank), s.task, s.robot, s.demos)
+        GraphCache(demos, Path(s.bank), s.task)(parts, sim)
+
+
+# --- summaries --------------------------------------------------------------------------------------------------------
+def summarise(rows: list[dict]) -> list[dict]:
+    """One entry per point (label), in first-seen order: success rate, stage rates, failure reasons."""
+    points: dict[str, list[dict]] = {}
+    for r in rows:
+        points.setdefault(r["label"], []).append(r)
+    out = []
+    for label, rs in points.items():
+        reasons: dict[str, int] = {}
+        for r in rs:
+            if not r["success"]:
+                why = _reason_kind(r["failure_reason"])
+                reasons[why] = reasons.get(why, 0) + 1
+        params = {k: v for k, v in rs[0].items() if k not in _ROW_FIELDS}
+        out.append({"label": label, **params, "episodes": len(rs), "successes": int(sum(r["success"] for r in rs)),
+                    "success_rate": float(np.mean([r["success"] for r in rs])),
+                    **{f"{k}_rate": float(np.mean([r["stages"][k] for r in rs])) for k in STAGES[:-1]},
+                    "median_ticks": float(np.median([r["ticks"] for r in rs])),
+                    "median_wall_seconds": float(np.median([r["wall_seconds"] for r in rs])),
+                    "failure_reasons": dict(sorted(reasons.items(), key=lambda kv: -kv[1]))})
+    return out
+
+
+_ROW_FIELDS = {"key", "label", "seed", "success", "stages", "ticks", "sim_seconds", "wall_seconds", "failure_reason",
+               "replans", "failed_parts", "chosen"}
+
+
+def _reason_kind(reason: str) -> str:
+    """A failure reason without demo ids and numbers, so that equal causes count together."""
+    import re
+    text = reason.split(": ", 1)[-1] if reason.startswith(("shape_sort", "pick_and_place", "flowcontrol",
+                                                           "selection_1p")) else reason
+    text = re.sub(r"demo_\d+/\d+", "PART", text)
+    text = re.sub(r"\(.*", "", text)
+    return re.sub(r"\d+", "N", text).strip()[:120]
+
+
+def write_outputs(points: list[dict], out: str | Path, title: str = "") -> dict[str, Path]:
+    out = Path(out)
+    (out / "summary.json").write_text(json.dumps(points, indent=1))
+    fields = [k for k in points[0] if k != "failure_reasons"] + ["failure_reasons"] if points else []
+    with open(out / "summary.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for p in points:
+            w.writerow({**p, "failure_reasons": json.dumps(p["failure_reasons"])})
+    png = out / "success.png"
+    plot_points(points, png, title)
+    return {"json": out / "summary.json", "csv": out / "summary.csv", "png": png}
+
+
+def plot_points(points: list[dict], path: Path, title: str = "", x: str | None = None) -> None:
+    """Success rate per point: lines over `x` (demos, when points differ in it), else bars."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    x = x or ("demos" if len({p.get("demos") for p in points}) > 1 else None)
+    if x is not None:
+        series: dict[str, list[dict]] = {}
+        for p in points:
+            name = ", ".join(f"{k}={v}" for k, v in p.items()
+                             if k in ("tree", "partition", "similarity", "robot", "faults") and v not in (None, ""))
+            series.setdefault(name, []).append(p)
+        for name, ps in series.items():
+            ps = sorted(ps, key=lambda p: p[x])
+            ax.plot([p[x] for p in ps], [p["success_rate"] for p in ps], marker="o", label=name)
+        ax.set_xlabel(x)
+        ax.legend(fontsize=7)
+    else:
+        ax.bar(range(len(points)), [p["success_rate"] for p in points], color="#4c72b0")
+        ax.set_xticks(range(len(points)), [p["label"] for p in points], rotation=30, ha="right", fontsize=7)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,253 @@
+"""The paper's experiments as sweep presets, and the grid behind `compservo eval`.
+
+Banks for evaluation are recorded from expert seeds 20000+ and episodes run on seeds 30000+: both disjoint from
+every seed used while developing (0-9999). Every preset writes docs/results/NAME.json (per point: success, stage
+rates, failure reasons) and docs/results/NAME.png; `write_results_md` puts them beside the paper's numbers.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from executive.evaluation import EpisodeSpec, run_sweep, summarise, write_outputs
+from robots.errors import CompservoError
+from robots.paths import home_dir
+
+EVAL_BANK_SEED = 20000
+EVAL_EPISODE_SEED = 30000
+BASELINE_TREES = {"flowcontrol": "random", "selection_1p": None}   # tree -> the similarity it ignores, if any
+THREE_OBJECTS = ("trapeze", "oval", "semicircle")
+RESULTS_DIR = Path(__file__).resolve().parent.parent / "docs" / "results"
+
+
+# --- banks and goals ------------------------------------------------------------------------------------------------
+def eval_bank(name: str, task: str, robot: str, demos: int, seed: int, **scene) -> Path:
+    """$COMPSERVO_HOME/banks/eval_NAME, `demos` expert demos from `seed` on, recorded on first use."""
+    from executive.recording import record_bank
+    from robots.sim.scenes import make_env
+    from skills.memory import Bank
+    folder = home_dir() / "banks" / f"eval_{name}"
+    bank = Bank(folder)
+    if len(bank) < demos:
+        env = make_env(task, robot, **scene)
+        try:
+            record_bank(env, bank, demos - len(bank), seed + len(bank))
+        finally:
+            env.close()
+    return folder
+
+
+def combined_bank(name: str, parts: list[tuple[Path, int]]) -> Path:
+    """A bank holding the first n demos of each given bank (copies; the files are small)."""
+    from skills.memory import Bank
+    folder = home_dir() / "banks" / f"eval_{name}"
+    bank = Bank(folder)
+    want = sum(n for _, n in parts)
+    if len(bank) != want:
+        for f in folder.glob("demo_*.h5"):
+            f.unlink()
+        for src, n in parts:
+            b = Bank.open(src)
+            for demo_id in b.ids[:n]:
+                bank.add(b.load(demo_id))
+    return folder
+
+
+def goal_file(name: str, task: str, robot: str, seed: int, **scene) -> Path:
+    """The last keyframe (the placed shape seen from the retreat pose) of a held-out expert run, as an .npz."""
+    from executive.recording import record_demo
+    from robots.sim.scenes import make_env
+    path = home_dir() / "goals" / f"{name}.npz"
+    if not path.exists():
+        env = make_env(task, robot, **scene)
+        try:
+            demo, _ = record_demo(env, seed=seed)
+        finally:
+            env.close()
+        kf = demo.keyframes[-1]
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, rgb=kf.rgb, depth=kf.depth, K=demo.intrinsics)
+    return path
+
+
+# --- the generic grid -------------------------------------------------------------------------------------------------
+def grid(trees: list[str], task: str, robot: str, bank: str | Path, partitions: list[int], demos: list[int],
+         similarities: list[str], episodes: int, seed: int = EVAL_EPISODE_SEED, faults: tuple[str, ...] = (),
+         goal: str | None = None, scene: tuple = (), prefix: str = "") -> list[EpisodeSpec]:
+    """Every tree × partition × demos × similarity, `episodes` seeds each (the same seeds for every point).
+
+    Baseline trees keep their own partition (1), and FlowControl's random choice ignores the similarity.
+    """
+    specs = []
+    for tree in trees:
+        stem = Path(tree).stem
+        for n in demos:
+            parts = [None] if stem in BASELINE_TREES else partitions
+            sims = [None] if BASELINE_TREES.get(stem) == "random" else similarities
+            for p in parts:
+                for sim in sims:
+                    params = {"tree": stem, "robot": robot, "task": task, "demos": n,
+                              "partition": p if p is not None else 1,
+                              "similarity": sim if sim is not None else "random", "faults": " ".join(faults),
+                              "goal": goal is not None}
+                    label = prefix + "|".join(f"{k}={params[k]}" for k in ("tree", "robot", "partition",
+                                                                           "similarity", "demos"))
+                    if faults:
+                        label += f"|faults={' '.join(faults)}"
+                    specs += [EpisodeSpec(label, tree, task, robot, str(bank), seed + e, demos=n, partition=p,
+                                          similarity=sim, faults=tuple(faults), goal=goal, scene=scene,
+                                          params=tuple(params.items()))
+                              for e in range(episodes)]
+    return specs
+
+
+# --- presets ------------------------------------------------------------------------------------------------------------
+def preset_e1(episodes: int = 40) -> list[EpisodeSpec]:
+    """Fig. 4 and Table II: shape-sort success vs demos for 1/2/3-P and FlowControl (iiwa); 1-P vs 3-P on the UR3."""
+    bank = eval_bank("shape_sort_iiwa", "shape_sort", "iiwa", 20, EVAL_BANK_SEED)
+    specs = grid(["shape_sort", "flowcontrol"], "shape_sort", "iiwa", bank, [1, 2, 3], [1, 5, 10, 15, 20], ["fs"],
+                 episodes)
+    ur3 = eval_bank("shape_sort_ur3", "shape_sort", "ur3", 10, EVAL_BANK_SEED)
+    specs += grid(["shape_sort"], "shape_sort", "ur3", ur3, [1, 3], [10], ["fs", "keypoints"], episodes)
+    return specs
+
+
+def preset_e2(episodes: int = 40) -> list[EpisodeSpec]:
+    """Table I: pick-and-place with three shapes on the table, demos for the trapeze and for the oval.
+
+    The target alternates trapeze / oval by episode. "one shape": only the target's demos; "both, no goal": demos
+    of both shapes and no goal image; "both, goal": the same with an image of the target placed.
+    """
+    specs = []
+    banks, goals = {}, {}
+    for i, shape in enumerate(("trapeze", "oval")):
+        scene = {"objects": THREE_OBJECTS, "target_object": shape}
+        banks[shape] = eval_bank(f"pick_and_place_iiwa_3obj_{shape}", "pick_and_place", "iiwa", 10,
+                                 EVAL_BANK_SEED + 1000 * (i + 1), **scene)
+        goals[shape] = goal_file(f"e2_{shape}_placed", "pick_and_place", "iiwa", EVAL_BANK_SEED + 1000 * (i + 1) + 999,
+                                 **scene)
+    both = combined_bank("pick_and_place_iiwa_3obj_both", [(banks["trapeze"], 10), (banks["oval"], 10)])
+    for e in range(episodes):
+        shape = ("trapeze", "oval")[e % 2]
+        scene = (("objects", THREE_OBJECTS), ("target_object", shape))
+        for cond, bank, goal in (("one_shape", banks[shape], None), ("both_no_goal", both, None),
+                                 ("both_goal", both, str(goals[shape]))):
+            params = {"condition": cond, "target": shape, "demos": 10 if cond == "one_shape" else 20}
+            specs.append(EpisodeSpec(f"e2|{cond}", "pick_and_place", "pick_and_place", "iiwa", str(bank),
+                                     EVAL_EPISODE_SEED + e, goal=goal, scene=scene,
+                                     params=tuple(params.items())))
+    return specs
+
+
+def preset_e3(episodes: int = 40) -> list[EpisodeSpec]:
+    """Fig. 5: pick and place from N shape-sort 3-P demos + 1 pick-and-place demo, with a goal image."""
+    ss = eval_bank("shape_sort_iiwa", "shape_sort", "iiwa", 20, EVAL_BANK_SEED)
+    pp = eval_bank("pick_and_place_iiwa", "pick_and_place", "iiwa", 20, EVAL_BANK_SEED + 4000)
+    goal = str(goal_file("e3_trapeze_placed", "pick_and_place", "iiwa", EVAL_BANK_SEED + 4999))
+    specs = []
+    for n in (1, 5, 10, 15, 20):
+        bank = combined_bank(f"e3_{n}ss_1pp", [(ss, n), (pp, 1)])
+        params = {"tree": "pick_and_place", "shape_sort_demos": n, "pick_and_place_demos": 1}
+        specs += [EpisodeSpec(f"e3|ss={n}+pp=1", "pick_and_place", "pick_and_place", "iiwa", str(bank),
+                              EVAL_EPISODE_SEED + e, goal=goal, params=tuple(params.items()))
+                  for e in range(episodes)]
+    params = {"tree": "flowcontrol", "shape_sort_demos": 0, "pick_and_place_demos": 20}
+    specs += [EpisodeSpec("e3|baseline_random_pp_demo", "flowcontrol", "pick_and_place", "iiwa", str(pp),
+                          EVAL_EPISODE_SEED + e, params=tuple(params.items())) for e in range(episodes)]
+    return specs
+
+
+PUSH = "push@6:0.03,-0.03,20"       # 3 cm + 3 cm and 20° during the grasp part (after locate, ~tick 5)
+DROP = "drop:0.3"
+
+
+def preset_faults(episodes: int = 40) -> list[EpisodeSpec]:
+    """Shape sort (iiwa, 10 demos, 3-P) with the shape pushed mid-episode / 30% dropped frames, with and without
+    ReplanAfterPart (trees/shape_sort.xml vs trees/shape_sort_no_replan.xml)."""
+    bank = eval_bank("shape_sort_iiwa", "shape_sort", "iiwa", 20, EVAL_BANK_SEED)
+    specs = []
+    for fault in (PUSH, DROP):
+        specs += grid(["shape_sort", "shape_sort_no_replan"], "shape_sort", "iiwa", bank, [3], [10], ["fs"],
+                      episodes, faults=(fault,), prefix="faults|")
+    return specs
+
+
+PRESETS = {"e1": preset_e1, "e2": preset_e2, "e3": preset_e3, "faults": preset_faults}
+
+
+def run_preset(name: str, out: str | Path | None = None, episodes: int = 40, executor: str = "local",
+               workers: int = 2, address: str | None = None) -> dict:
+    """Run a preset (resuming from OUT), write docs/results/NAME.json and NAME.png; returns the JSON."""
+    if name == "e4":
+        return run_e4()
+    if name not in PRESETS:
+        raise CompservoError(f"unknown preset '{name}'; choose one of: {', '.join([*PRESETS, 'e4'])}")
+    specs = PRESETS[name](episodes)
+    out = Path(out) if out else home_dir() / "eval" / name
+    rows = run_sweep(specs, out, executor=executor, workers=workers, address=address)
+    points = summarise(rows)
+    write_outputs(points, out, title=name)
+    from executive.benchmarks import machine
+    result = {"preset": name, "episodes_per_point": episodes, "episode_seeds": [EVAL_EPISODE_SEED,
+                                                                                EVAL_EPISODE_SEED + episodes - 1],
+              "machine": machine(), "points": points}
+    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    (RESULTS_DIR / f"{name}.json").write_text(json.dumps(result, indent=1))
+    _preset_figure(name, points, RESULTS_DIR / f"{name}.png")
+    return result
+
+
+def run_e4(queries: int = 40) -> dict:
+    """Figs. 6-7: selection position/yaw error for fs, keypoints, vinn and random (shape sort, iiwa, 20 demos)."""
+    from executive.benchmarks import machine
+    from executive.selection import bench_selection, selection_bank
+    folder = selection_bank("shape_sort", "iiwa")
+    if not (folder / "encoder.pt").exists():
+        from skills.memory import Bank
+        from skills.vision.encoder_training import train_encoder
+        train_encoder(Bank.open(folder))
+    rows = []
+    for sim in ("fs", "keypoints", "vinn"):
+        kwargs = {"encoder": str(folder / "encoder.pt")} if sim == "vinn" else None
+        r = bench_selection("shape_sort", "iiwa", sim, queries, bank_dir=folder, similarity_kwargs=kwargs)
+        rows.append({k: r[k] for k in ("similarity", "median_position_error_mm", "median_yaw_error_deg",
+                                       "random_median_position_error_mm", "random_median_yaw_error_deg",
+                                       "position_ratio_to_random", "yaw_ratio_to_random", "median_plan_ms")}
+                    | {"name": sim})
+    result = {"preset": "e4", "queries": queries, "machine": machine(), "points": rows}
+    (RESULTS_DIR / "e4.json").write_text(json.dumps(result, indent=1))
+    _e4_figure(rows, RESULTS_DIR / "e4.png")
+    return result
+
+
+# --- figures ----------------------------------------------------------------------------------------------------------
+def _preset_figure(name: str, points: list[dict], path: Path) -> None:
+    from executive.evaluation import plot_points
+    if name == "e1":
+        iiwa = [p for p in points if p["robot"] == "iiwa"]
+        plot_points(iiwa, path, "e1: shape sort (iiwa, hard yaw), success vs demos", x="demos")
+        plot_points([p for p in points if p["robot"] == "ur3"], path.with_name("e1_ur3.png"),
+                    "e1: UR3, 10 demos: 1-P vs 3-P")
+    elif name == "e3":
+        plot_points(points, path, "e3: pick and place from N shape-sort demos + 1 pick-and-place demo")
+    else:
+        plot_points(points, path, name)
+
+
+def _e4_figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(7.5, 3.2))
+    names = [r["name"] for r in rows] + ["random"]
+    for ax, key, unit in ((axes[0], "position_error_mm", "mm"), (axes[1], "yaw_error_deg", "deg")):
+        vals = [r[f"median_{key}"] for r in rows] + [float(np.median([r[f"random_median_{key}"] for r in rows]))]
+        ax.bar(names, vals, color=["#4c72b0"] * len(rows) + ["#999999"])
+        ax.set_ylabel(f"median {key.split('_')[0]} error ({unit})")
+        ax.grid(alpha=0.3, axis="y")
+    fig.suptitle("e4: first part's demo vs the live scene (shape sort, iiwa, 20 demos)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
