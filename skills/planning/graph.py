@@ -163,7 +163,18 @@ class DemoGraph:
         return Frame(kf.rgb, kf.depth, d.intrinsics)
 
     def mask(self, demo_id: str, k: int) -> np.ndarray:
-        return self.demos[demo_id].keyframes[k].mask
+        """The mask a similarity compares keyframe k on: its servo mask, plus the held object while grasped.
+
+        While the gripper is closed the robot carries the shape, and what the next part can do depends on which
+        shape it holds and how: the servo mask (the sorter or surface) does not show it. The held shape sits
+        where it was between the fingers just before the gripper closed, so that keyframe's mask is added.
+        """
+        demo = self.demos[demo_id]
+        mask = demo.keyframes[k].mask
+        closed = [i for i in range(k + 1) if demo.action_gripper[demo.keyframes[i].frame] < 0.5]
+        if not closed or closed[0] == 0 or demo.action_gripper[demo.keyframes[k].frame] >= 0.5:
+            return mask
+        return mask | demo.keyframes[closed[0] - 1].mask
 
     def _scores(self, sources: list[Node], targets: list[Node], progress=None) -> np.ndarray:
         """Edge scores (len(sources), len(targets)): source end frame vs target start frame on its mask."""
