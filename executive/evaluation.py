@@ -153,7 +153,11 @@ def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local"
     bar = tqdm(total=len(specs), initial=len(done), desc="episodes", unit="ep", file=sys.stderr,
                disable=not progress or None)
     results = local_results(todo, workers) if executor == "local" else ray_results(todo, address)
-    with open(out / RESULTS_FILE, "a") as f:
+    path = out / RESULTS_FILE
+    if path.exists() and path.stat().st_size and not path.read_bytes().endswith(b"\n"):
+        with open(path, "a") as f:
+            f.write("\n")        # close a line an interruption cut short, so the next row starts clean
+    with open(path, "a") as f:
         for row in results:
             f.write(json.dumps(row) + "\n")
             f.flush()

@@ -1,0 +1,74 @@
+"""Sweeps: the grid, resuming from the results file, summaries, and the same results on a local Ray instance."""
+import json
+
+import pytest
+
+from executive.cli import main
+from executive.evaluation import RESULTS_FILE, read_results, run_sweep, summarise, write_outputs
+from executive.experiments import grid
+
+pytestmark = pytest.mark.slow
+
+
+def _specs(bank, episodes=2):
+    return grid(["shape_sort", "flowcontrol"], "shape_sort", "iiwa", bank, [1, 3], [2], ["fs"], episodes, seed=40)
+
+
+def _stable(rows):
+    return sorted(json.dumps({k: v for k, v in r.items() if "wall" not in k}, sort_keys=True) for r in rows)
+
+
+def test_grid_sweeps_partitions_but_not_for_the_baseline(small_bank):
+    labels = sorted({s.label for s in _specs(small_bank)})
+    assert labels == ["tree=flowcontrol|robot=iiwa|partition=1|similarity=random|demos=2",
+                      "tree=shape_sort|robot=iiwa|partition=1|similarity=fs|demos=2",
+                      "tree=shape_sort|robot=iiwa|partition=3|similarity=fs|demos=2"]
+    assert {s.seed for s in _specs(small_bank)} == {40, 41}          # the same seeds for every point
+
+
+def test_a_sweep_resumes_without_redoing_finished_episodes(small_bank, tmp_path):
+    specs = _specs(small_bank)[:4]
+    first = run_sweep(specs[:3], tmp_path, workers=1, progress=False)
+    lines = (tmp_path / RESULTS_FILE).read_text().splitlines()
+    assert len(lines) == 3
+    # An interruption mid-write leaves half a line: it is ignored and that episode runs again.
+    (tmp_path / RESULTS_FILE).write_text("\n".join(lines) + '\n{"key": "tree=sh')
+    rows = run_sweep(specs, tmp_path, workers=1, progress=False)
+    assert [r["key"] for r in rows] == [s.key for s in specs]
+    assert rows[:3] == first                                          # not redone: the very same rows
+    assert len(read_results(tmp_path)) == 4
+    points = summarise(rows)
+    files = write_outputs(points, tmp_path, "test")
+    assert all(f.stat().st_size > 100 for f in files.values())
+    assert points[0]["episodes"] == 2 and 0.0 <= points[0]["success_rate"] <= 1.0
+    assert set(points[0]) >= {"position_rate", "grasp_rate", "orientation_rate", "failure_reasons", "demos"}
+
+
+def test_two_local_workers_give_the_same_results_as_one(small_bank, tmp_path):
+    specs = _specs(small_bank, episodes=1)
+    one = run_sweep(specs, tmp_path / "one", workers=1, progress=False)
+    two = run_sweep(specs, tmp_path / "two", workers=2, progress=False)
+    assert _stable(one) == _stable(two)
+
+
+def test_ray_executor_gives_the_same_results(small_bank, tmp_path):
+    pytest.importorskip("ray")
+    specs = _specs(small_bank, episodes=1)[:2]
+    local = run_sweep(specs, tmp_path / "local", workers=1, progress=False)
+    ray_rows = run_sweep(specs, tmp_path / "ray", executor="ray", progress=False)
+    assert _stable(local) == _stable(ray_rows)
+
+
+def test_eval_verb_prints_rates_per_point(small_bank, tmp_path, capsys):
+    assert main(["eval", "--task", "shape_sort", "--bank", str(small_bank), "--demos", "2", "--partitions", "3",
+                 "--episodes", "1", "--workers", "1", "--seed", "40", "--out", str(tmp_path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [p["episodes"] for p in out["points"]] == [1]
+    assert (tmp_path / "summary.csv").exists() and (tmp_path / "success.png").exists()
+
+
+def test_eval_rejects_bad_lists_and_executors(tmp_path, capsys):
+    assert main(["eval", "--task", "shape_sort", "--demos", "a,b", "--out", str(tmp_path)]) == 2
+    assert "cannot read the list 'a,b'" in capsys.readouterr().err
+    assert main(["eval", "--task", "shape_sort"]) == 2
+    assert "needs --task and --out" in capsys.readouterr().err
