@@ -25,6 +25,7 @@ from robots.sim.scenes import SceneConfig, TaskEnv, make_env, yaw_of
 from skills.behaviours import SkillContext
 from skills.memory import Bank, Demonstration
 from skills.planning import DemoGraph
+from skills.servoing.alignment import AlignmentConfig
 from skills.vision.flow import make_flow
 from skills.vision.similarity import Frame, make_similarity
 
@@ -48,6 +49,7 @@ class EpisodeConfig:
     max_ticks: int = DEFAULT_MAX_TICKS
     yaw_range: str = "hard"
     scene: dict = field(default_factory=dict)              # extra SceneConfig fields (e.g. objects)
+    alignment: dict = field(default_factory=dict)          # AlignmentConfig overrides (ablations)
 
 
 def open_bank(folder: Path, task: str, robot: str, limit: int | None = None) -> dict[str, Demonstration]:
@@ -216,7 +218,8 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
         robot = FaultyCamera(env.robot, cfg.faults, cfg.seed) if any(f.kind != "push" for f in cfg.faults) \
             else env.robot
         ctx = SkillContext(robot=robot, demos=demos, flow=make_flow("dis"), make_graph=GraphCache(demos, bank_dir, task),
-                           goal=cfg.goal, rng=np.random.default_rng(cfg.seed))
+                           goal=cfg.goal, rng=np.random.default_rng(cfg.seed),
+                           alignment=AlignmentConfig(**cfg.alignment))
         root = load_tree(path, ctx, cfg.inputs)
         tree = py_trees.trees.BehaviourTree(root)
         tree.setup()

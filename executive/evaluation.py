@@ -43,6 +43,7 @@ class EpisodeSpec:
     goal: str | None = None           # .npz goal frame
     scene: tuple[tuple[str, object], ...] = ()   # extra scene fields, e.g. (("objects", (...)),)
     max_ticks: int = 600
+    alignment: tuple[tuple[str, object], ...] = ()   # AlignmentConfig overrides (ablations)
     params: tuple[tuple[str, object], ...] = field(default=())   # what the point varies, for tables and plots
 
     @property
@@ -64,7 +65,7 @@ def run_spec(spec: EpisodeSpec) -> dict:
     r = run_episode(EpisodeConfig(spec.tree, robot=spec.robot, task=spec.task, bank=spec.bank,
                                   demo_limit=spec.demos, goal=goal, seed=spec.seed, inputs=inputs,
                                   faults=[parse_fault(f) for f in spec.faults], max_ticks=spec.max_ticks,
-                                  scene=scene))
+                                  scene=scene, alignment=dict(spec.alignment)))
     return {"key": spec.key, "label": spec.label, "seed": spec.seed, **dict(spec.params),
             "success": r["success"], "stages": r["stages"], "ticks": r["ticks"], "sim_seconds": r["sim_seconds"],
             "wall_seconds": r["wall_seconds"], "failure_reason": r["failure_reason"],

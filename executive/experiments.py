@@ -75,7 +75,8 @@ def goal_file(name: str, task: str, robot: str, seed: int, **scene) -> Path:
 # --- the generic grid -------------------------------------------------------------------------------------------------
 def grid(trees: list[str], task: str, robot: str, bank: str | Path, partitions: list[int], demos: list[int],
          similarities: list[str], episodes: int, seed: int = EVAL_EPISODE_SEED, faults: tuple[str, ...] = (),
-         goal: str | None = None, scene: tuple = (), prefix: str = "") -> list[EpisodeSpec]:
+         goal: str | None = None, scene: tuple = (), prefix: str = "", alignment: tuple = ()
+         ) -> list[EpisodeSpec]:
     """Every tree × partition × demos × similarity, `episodes` seeds each (the same seeds for every point).
 
     Baseline trees keep their own partition (1), and FlowControl's random choice ignores the similarity.
@@ -96,9 +97,12 @@ def grid(trees: list[str], task: str, robot: str, bank: str | Path, partitions: 
                                                                            "similarity", "demos"))
                     if faults:
                         label += f"|faults={' '.join(faults)}"
+                    if alignment:
+                        params["servo"] = ",".join(f"{k}={v}" for k, v in alignment)
+                        label += f"|servo={params['servo']}"
                     specs += [EpisodeSpec(label, tree, task, robot, str(bank), seed + e, demos=n, partition=p,
                                           similarity=sim, faults=tuple(faults), goal=goal, scene=scene,
-                                          params=tuple(params.items()))
+                                          alignment=tuple(alignment), params=tuple(params.items()))
                               for e in range(episodes)]
     return specs
 
@@ -109,6 +113,10 @@ def preset_e1(episodes: int = 40) -> list[EpisodeSpec]:
     bank = eval_bank("shape_sort_iiwa", "shape_sort", "iiwa", 20, EVAL_BANK_SEED)
     specs = grid(["shape_sort", "flowcontrol"], "shape_sort", "iiwa", bank, [1, 2, 3], [1, 5, 10, 15, 20], ["fs"],
                  episodes)
+    # Ablation: the servo without its any-yaw object prior, closer to the authors' FlowControl, which fails
+    # when the demo's shape lies at a very different yaw: here recombining demos has something to fix.
+    specs += grid(["shape_sort", "flowcontrol"], "shape_sort", "iiwa", bank, [1, 2, 3], [5, 10, 20], ["fs"],
+                  episodes, alignment=(("any_yaw_prior", False),))
     ur3 = eval_bank("shape_sort_ur3", "shape_sort", "ur3", 10, EVAL_BANK_SEED)
     specs += grid(["shape_sort"], "shape_sort", "ur3", ur3, [1, 3], [10], ["fs", "keypoints"], episodes)
     return specs

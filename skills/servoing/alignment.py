@@ -46,6 +46,9 @@ class AlignmentConfig:
     # A fit at least this consistent is taken without trying a prior. Far from the demo, plain DIS gave wrong
     # fits with inlier ratios of 0.53-0.73 that converged 45 mm off; right fits had 0.95-1.0.
     trusted_inlier_ratio: float = 0.85
+    # The object prior searches the demo object's yaw within ±30°; when nothing matches, a last resort searches
+    # any yaw (~0.1 s). False keeps the ±30° search only, like a servo without it (the e1 ablation).
+    any_yaw_prior: bool = True
     # DIS's patches are translational, so it underestimates an image rotation (one-shot yaw error ~5% of the
     # rotation). Above this rotation the flow is computed once more against the live image turned back by the
     # first estimate: a second look, not a second motion.
@@ -147,11 +150,13 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
     prior_time = 0.0
     if config.prealign != "never" and not trusted():
         g0, g1 = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
-        # The wide object search (any yaw) costs ~0.1 s: it is the last resort, for a new part whose demo object
-        # lies at a very different yaw from the live one (hard yaw range, few demos).
-        for name, estimate in (("object", lambda: object_similarity(g0, view.mask, g1)),
-                               ("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1)),
-                               ("object-any-yaw", lambda: object_similarity(g0, view.mask, g1, max_angle_deg=180.0))):
+        # The wide object search (any yaw) is the last resort, for a new part whose demo object lies at a very
+        # different yaw from the live one (hard yaw range, few demos).
+        priors = [("object", lambda: object_similarity(g0, view.mask, g1)),
+                  ("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1))]
+        if config.any_yaw_prior:
+            priors.append(("object-any-yaw", lambda: object_similarity(g0, view.mask, g1, max_angle_deg=180.0)))
+        for name, estimate in priors:
             t = time.perf_counter()
             S = estimate()
             prior_time += time.perf_counter() - t
