@@ -117,8 +117,9 @@ def preset_e1(episodes: int = 40) -> list[EpisodeSpec]:
     # when the demo's shape lies at a very different yaw: here recombining demos has something to fix.
     specs += grid(["shape_sort", "flowcontrol"], "shape_sort", "iiwa", bank, [1, 2, 3], [5, 10, 20], ["fs"],
                   episodes, alignment=(("any_yaw_prior", False),))
-    ur3 = eval_bank("shape_sort_ur3", "shape_sort", "ur3", 10, EVAL_BANK_SEED)
-    specs += grid(["shape_sort"], "shape_sort", "ur3", ur3, [1, 3], [10], ["fs", "keypoints"], episodes)
+    # Table II ran on the real UR3 with 20 demonstrations.
+    ur3 = eval_bank("shape_sort_ur3", "shape_sort", "ur3", 20, EVAL_BANK_SEED)
+    specs += grid(["shape_sort"], "shape_sort", "ur3", ur3, [1, 3], [20], ["fs", "keypoints"], episodes)
     return specs
 
 
@@ -143,7 +144,7 @@ def preset_e2(episodes: int = 40) -> list[EpisodeSpec]:
         for cond, bank, goal in (("one_shape", banks[shape], None), ("both_no_goal", both, None),
                                  ("both_goal", both, str(goals[shape]))):
             params = {"condition": cond, "target": shape, "demos": 10 if cond == "one_shape" else 20}
-            specs.append(EpisodeSpec(f"e2|{cond}", "pick_and_place", "pick_and_place", "iiwa", str(bank),
+            specs.append(EpisodeSpec(f"e2|{cond}|{shape}", "pick_and_place", "pick_and_place", "iiwa", str(bank),
                                      EVAL_EPISODE_SEED + e, goal=goal, scene=scene,
                                      params=tuple(params.items())))
     return specs
@@ -237,7 +238,7 @@ def _preset_figure(name: str, points: list[dict], path: Path) -> None:
         iiwa = [p for p in points if p["robot"] == "iiwa"]
         plot_points(iiwa, path, "e1: shape sort (iiwa, hard yaw), success vs demos", x="demos")
         plot_points([p for p in points if p["robot"] == "ur3"], path.with_name("e1_ur3.png"),
-                    "e1: UR3, 10 demos: 1-P vs 3-P")
+                    "e1: UR3, 20 demos: 1-P vs 3-P")
     elif name == "e3":
         plot_points(points, path, "e3: pick and place from N shape-sort demos + 1 pick-and-place demo")
     else:
@@ -259,3 +260,119 @@ def _e4_figure(rows: list[dict], path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+# --- docs/RESULTS.md ----------------------------------------------------------------------------------------------------
+NOTES_MARKER = "<!-- notes: everything below this line is written by hand and kept when the tables are rebuilt -->"
+PAPER = {
+    "table1": {"one_shape": (60, 80, 70), "both_no_goal": (45, 35, 40), "both_goal": (70, 85, 78)},
+    "table2": {("1", "fs"): (17, 7, 5, 2), ("3", "fs"): (18, 16, 13, 10), ("1", "keypoints"): (20, 13, 13, 11),
+               ("3", "keypoints"): (20, 18, 18, 17)},
+    "fig5_baseline": 0.37,
+}
+
+
+def _load(name: str) -> dict | None:
+    p = RESULTS_DIR / f"{name}.json"
+    return json.loads(p.read_text()) if p.exists() else None
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.0f}"
+
+
+def results_tables() -> str:
+    out = ["# Results: our numbers beside the paper's", "",
+           "Simulation, hard yaw range (±90°) unless said otherwise; 40 episodes per point on seeds 30000–30039, "
+           "banks recorded from expert seeds 20000+ (both disjoint from development seeds). Tables are rebuilt from "
+           "docs/results/*.json by `python bench/paper.py --tables`; the machine is noted in each JSON.", ""]
+    e1 = _load("e1")
+    if e1:
+        pts = e1["points"]
+        out += ["## e1 — shape sort vs number of demos (paper Fig. 4), iiwa", "",
+                "Success % per partition, 40 episodes each. *any-yaw servo*: our servo (its coarse object prior "
+                "searches any yaw as a last resort); *±30° servo*: the same without that last resort, closer to "
+                "the authors' FlowControl. The paper's Fig. 4 (its numbers are only in the figure) shows success "
+                "growing with demos and 3-P above 2-P above 1-P, with the single-random-demo FlowControl baseline "
+                "lowest.", "",
+                "| demos | 1-P | 2-P | 3-P | FlowControl | 1-P ±30° | 2-P ±30° | 3-P ±30° | FlowControl ±30° |",
+                "|---|---|---|---|---|---|---|---|---|"]
+
+        def rate(robot, tree, part, demos, servo="", sim="fs"):
+            for p in pts:
+                if (p["robot"], p["tree"], p["demos"], p.get("servo", "")) == (robot, tree, demos, servo) and \
+                        (tree == "flowcontrol" or (p["partition"] == part and p["similarity"] == sim)):
+                    return _pct(p["success_rate"])
+            return "–"
+        narrow = "any_yaw_prior=False"
+        for n in (1, 5, 10, 15, 20):
+            out.append(f"| {n} | " + " | ".join(
+                [rate("iiwa", "shape_sort", k, n) for k in (1, 2, 3)] + [rate("iiwa", "flowcontrol", 1, n)]
+                + [rate("iiwa", "shape_sort", k, n, narrow) for k in (1, 2, 3)]
+                + [rate("iiwa", "flowcontrol", 1, n, narrow)]) + " |")
+        out += ["", "### UR3, 20 demos, per stage (paper Table II: real UR3, 20 trials)", "",
+                "| partition | similarity | position | grasp | orientation | success | paper (pos/grasp/orient/success of 20) |",
+                "|---|---|---|---|---|---|---|"]
+        for p in pts:
+            if p["robot"] == "ur3" and p["demos"] == 20:
+                paper = PAPER["table2"].get((str(p["partition"]), p["similarity"]))
+                out.append(f"| {p['partition']}-P | {p['similarity']} | {_pct(p['position_rate'])} | "
+                           f"{_pct(p['grasp_rate'])} | {_pct(p['orientation_rate'])} | {_pct(p['success_rate'])} | "
+                           + ("/".join(map(str, paper)) if paper else "–") + " |")
+        out.append("")
+    e2 = _load("e2")
+    if e2:
+        out += ["## e2 — goal conditioning, pick and place among three shapes (paper Table I)", "",
+                "| demos for | goal image | trapeze | oval | mean | paper trapeze / oval / mean |", "|---|---|---|---|---|---|"]
+        for cond, what, goal in (("one_shape", "the target's shape", "–"), ("both_no_goal", "trapeze & oval", "–"),
+                                 ("both_goal", "trapeze & oval", "✓")):
+            by = {x["target"]: x for x in e2["points"] if x["condition"] == cond}
+            if not by:
+                continue
+            cells = [(_pct(by[t]["success_rate"]) if t in by else "–") for t in ("trapeze", "oval")]
+            mean = _pct(np.mean([x["success_rate"] for x in by.values()]))
+            paper = "/".join(map(str, PAPER["table1"][cond]))
+            out.append(f"| {what} | {goal} | {cells[0]} | {cells[1]} | {mean} | {paper} |")
+        out.append("")
+    e3 = _load("e3")
+    if e3:
+        out += ["## e3 — pick and place from shape-sort demos + 1 pick-and-place demo, goal image (paper Fig. 5)", "",
+                "| shape-sort demos | success % |", "|---|---|"]
+        for p in e3["points"]:
+            if p["tree"] == "pick_and_place":
+                out.append(f"| {p['shape_sort_demos']} | {_pct(p['success_rate'])} |")
+        base = next((p for p in e3["points"] if p["tree"] == "flowcontrol"), None)
+        if base:
+            out += ["", f"Baseline, one random whole pick-and-place demo of 20: {_pct(base['success_rate'])} % "
+                        f"(paper: mean reward {PAPER['fig5_baseline']}).", ""]
+    e4 = _load("e4")
+    if e4:
+        out += ["## e4 — selection error of the first part's demo (paper Figs. 6–7)", "",
+                "Shape sort, iiwa, 20 demos, 40 fresh scenes; median error between the live shape and the chosen "
+                "demo's (sim truth, metric only), and the ratio to a random choice in the same run. The paper "
+                "(real robot) found FS best in position for small displacements and HLOC best in orientation.", "",
+                "| similarity | position mm | yaw ° | position / random | yaw / random |", "|---|---|---|---|---|"]
+        for p in e4["points"]:
+            out.append(f"| {p['name']} | {p['median_position_error_mm']:.1f} | {p['median_yaw_error_deg']:.1f} | "
+                       f"{p['position_ratio_to_random']:.2f} | {p['yaw_ratio_to_random']:.2f} |")
+        r = e4["points"][0]
+        out += [f"| random | {r['random_median_position_error_mm']:.1f} | {r['random_median_yaw_error_deg']:.1f} | 1 | 1 |",
+                ""]
+    fa = _load("faults")
+    if fa:
+        out += ["## faults — recovery with and without ReplanAfterPart (shape sort, iiwa, 10 demos, 3-P)", "",
+                "| fault | with ReplanAfterPart | without (plan once) |", "|---|---|---|"]
+        for fault in sorted({p["faults"] for p in fa["points"]}):
+            cell = {p["tree"]: _pct(p["success_rate"]) for p in fa["points"] if p["faults"] == fault}
+            out.append(f"| `{fault}` | {cell.get('shape_sort', '–')} | {cell.get('shape_sort_no_replan', '–')} |")
+        out.append("")
+    return "\n".join(out)
+
+
+def write_results_md(path: Path | None = None) -> Path:
+    path = path or RESULTS_DIR.parent / "RESULTS.md"
+    notes = ""
+    if path.exists() and NOTES_MARKER in path.read_text():
+        notes = path.read_text().split(NOTES_MARKER, 1)[1]
+    path.write_text(results_tables() + "\n" + NOTES_MARKER + notes)
+    return path
