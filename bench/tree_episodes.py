@@ -1,6 +1,6 @@
 """Episodes of the shipped trees on the default banks: success over fresh seeds, per tree and robot.
 
-    python bench/tree_episodes.py [--seeds 10] [--first-seed 7000] [--robots iiwa,ur3]
+    python bench/tree_episodes.py [--seeds 10] [--first-seed 8000] [--robots iiwa,ur3]
 
 Runs `compservo run TREE --robot R --seed S` (in-process) for every shipped task tree, robot and seed, on the
 default banks under $COMPSERVO_HOME (10 demos, expert seeds 0-9, recorded on first use; the seeds here start at

@@ -554,7 +554,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--demos", default="10", help="comma list of bank sizes (the bank's first N demos; default: 10)")
     p.add_argument("--similarity", default="fs", help="comma list of fs, keypoints, vinn (default: fs)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per point (default: 10; presets: 40)")
-    p.add_argument("--seed", type=int, default=30000, help="first episode seed (default: 30000)")
+    p.add_argument("--seed", type=int, default=31000, help="first episode seed (default: 31000)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault in every episode (repeatable): push@TICK:DX,DY[,DYAW_DEG] | drop:P | holes:P[,R]")
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default: 2)")

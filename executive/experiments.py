@@ -1,6 +1,6 @@
 """The paper's experiments as sweep presets, and the grid behind `compservo eval`.
 
-Banks for evaluation are recorded from expert seeds 20000+ and episodes run on seeds 30000+: both disjoint from
+Banks for evaluation are recorded from expert seeds 20000+ and episodes run on seeds 31000+: both disjoint from
 every seed used while developing (0-9999). Every preset writes docs/results/NAME.json (per point: success, stage
 rates, failure reasons) and docs/results/NAME.png; `write_results_md` puts them beside the paper's numbers.
 """
@@ -16,7 +16,7 @@ from robots.errors import CompservoError
 from robots.paths import home_dir
 
 EVAL_BANK_SEED = 20000
-EVAL_EPISODE_SEED = 30000
+EVAL_EPISODE_SEED = 31000
 BASELINE_TREES = {"flowcontrol": "random", "selection_1p": None}   # tree -> the similarity it ignores, if any
 THREE_OBJECTS = ("trapeze", "oval", "semicircle")
 RESULTS_DIR = Path(__file__).resolve().parent.parent / "docs" / "results"
@@ -283,7 +283,7 @@ def _pct(x: float) -> str:
 
 def results_tables() -> str:
     out = ["# Results: our numbers beside the paper's", "",
-           "Simulation, hard yaw range (±90°) unless said otherwise; 40 episodes per point on seeds 30000–30039, "
+           "Simulation, hard yaw range (±90°) unless said otherwise; 40 episodes per point on seeds 31000–31039, "
            "banks recorded from expert seeds 20000+ (both disjoint from development seeds). Tables are rebuilt from "
            "docs/results/*.json by `python bench/paper.py --tables`; the machine is noted in each JSON.", ""]
     e1 = _load("e1")

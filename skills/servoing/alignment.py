@@ -34,6 +34,11 @@ ALIGNMENT_MODES = ("yaw", "6dof")
 PREALIGN_MODES = ("never", "on_failure", "always")
 
 
+# The any-yaw object search also tries the object 12% smaller and larger: a new part's first keyframe is often
+# seen from another height than the live view (the home pose vs the demo's locate_high view, about 0.9).
+ANY_YAW_SCALES = (0.88, 1.0, 1.12)
+
+
 @dataclass(frozen=True)
 class AlignmentConfig:
     mode: str = "yaw"
@@ -49,6 +54,11 @@ class AlignmentConfig:
     # The object prior searches the demo object's yaw within ±30°; when nothing matches, a last resort searches
     # any yaw (~0.1 s). False keeps the ±30° search only, like a servo without it (the e1 ablation).
     any_yaw_prior: bool = True
+    # The matches must look like the demo object. A flow that found no object (the robot fed forward to where the
+    # demo's shape lay; the live shape lies elsewhere) still fits consistently: table texture under the old
+    # outline, explained as a move of the object's height. Median grey-level differences of the inlier matches
+    # were 1-9 on correct alignments (12 dev episodes) and 17-21 on those; above this the attempt fails.
+    max_photometric_error: float = 12.0
     # DIS's patches are translational, so it underestimates an image rotation (one-shot yaw error ~5% of the
     # rotation). Above this rotation the flow is computed once more against the live image turned back by the
     # first estimate: a second look, not a second motion.
@@ -100,6 +110,7 @@ class Alignment:
     timings: dict[str, float] = field(default_factory=dict)
     prior: str = "none"              # the flow's motion prior: none, object or scene, "+refine" for a second look
     pixel_pairs: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  # inlier (demo, live) px
+    photometric: float = float("nan")  # median grey-level difference of the inlier matches
 
 
 def tcp_motion_loss(T_delta: np.ndarray, lever_arm: float) -> tuple[float, float, float]:
@@ -150,12 +161,15 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
     prior_time = 0.0
     if config.prealign != "never" and not trusted():
         g0, g1 = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
-        # The wide object search (any yaw) is the last resort, for a new part whose demo object lies at a very
-        # different yaw from the live one (hard yaw range, few demos).
-        priors = [("object", lambda: object_similarity(g0, view.mask, g1)),
-                  ("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1))]
+        # When the ±30° object search fails, the demo object may lie at a very different yaw (a new part, hard
+        # yaw range, few demos): the search over any yaw (~0.1 s) comes before the scene's motion, because the
+        # scene prior aligns the table and the sorter, and the flow then fits the table texture where the shape
+        # lay in the demo (consistently, so the fit is trusted, and the grasp misses).
+        priors = [("object", lambda: object_similarity(g0, view.mask, g1))]
         if config.any_yaw_prior:
-            priors.append(("object-any-yaw", lambda: object_similarity(g0, view.mask, g1, max_angle_deg=180.0)))
+            priors.append(("object-any-yaw", lambda: object_similarity(g0, view.mask, g1, max_angle_deg=180.0,
+                                                                      scales=ANY_YAW_SCALES)))
+        priors.append(("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1)))
         for name, estimate in priors:
             t = time.perf_counter()
             S = estimate()
@@ -238,7 +252,25 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
                     prior_name)
     inl = fit.inliers
     out.pixel_pairs = (corr.demo_pixels[inl], corr.live_pixels[inl])
+    out.photometric = _photometric_error(view.rgb, obs.rgb, *out.pixel_pairs)
+    if out.photometric > config.max_photometric_error:
+        out = _failed(f"the matches do not look like the demo object (median grey difference {out.photometric:.0f} "
+                      f"> {config.max_photometric_error:g})", obs, len(corr), fit, timings)
+        out.prior = prior_name
     return out
+
+
+def _photometric_error(demo_rgb: np.ndarray, live_rgb: np.ndarray, demo_px: np.ndarray, live_px: np.ndarray) -> float:
+    """Median grey-level difference between matched pixels: do the flow's matches look like the demo object?"""
+    def grey_at(img, px):
+        g = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY).astype(np.float32)
+        h, w = g.shape
+        u = np.clip(np.rint(px[:, 0]).astype(int), 0, w - 1)
+        v = np.clip(np.rint(px[:, 1]).astype(int), 0, h - 1)
+        return g[v, u]
+    if len(demo_px) == 0:
+        return float("inf")
+    return float(np.median(np.abs(grey_at(demo_rgb, demo_px) - grey_at(live_rgb, live_px))))
 
 
 def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,

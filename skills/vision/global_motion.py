@@ -73,22 +73,22 @@ def _template(grey: np.ndarray, mask: np.ndarray, pad: int = 2):
 
 
 def _best_match(live: np.ndarray, templ: np.ndarray, tmask: np.ndarray, angles,
-                centre_hint: np.ndarray | None = None, radius: int = 6):
-    """(ncc, angle, S) of the best rotated-template match; S maps template-image pixels to live pixels.
+                centre_hint: np.ndarray | None = None, radius: int = 6, scales=(1.0,)):
+    """(ncc, angle, S, scale) of the best rotated and scaled template match; S maps template pixels to live ones.
 
     The live image is padded by half the template on every side, so that a template that left the view in
     part (a large fixture near the border) can still be placed; padding is constant grey and scores low.
     With `centre_hint` (live pixel of the template's centre) only ±`radius` pixels around it are searched.
     """
     h, w = templ.shape
-    side = int(np.ceil(np.hypot(h, w))) + 2
+    side = int(np.ceil(np.hypot(h, w) * max(1.0, max(scales)))) + 2
     c = ((w - 1) / 2, (h - 1) / 2)
     pad = side // 2
     live = cv2.copyMakeBorder(live, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=int(live.mean()))
     H, W = live.shape
-    best = (-np.inf, 0.0, None)
-    for a in angles:
-        R = cv2.getRotationMatrix2D(c, float(a), 1.0)
+    best = (-np.inf, 0.0, None, 1.0)
+    for sc, a in ((sc, a) for sc in scales for a in angles):
+        R = cv2.getRotationMatrix2D(c, float(a), float(sc))
         R[:, 2] += [(side - w) / 2, (side - h) / 2]
         tr = cv2.warpAffine(templ, R, (side, side))
         mr = cv2.warpAffine(tmask, R, (side, side), flags=cv2.INTER_NEAREST)
@@ -108,16 +108,18 @@ def _best_match(live: np.ndarray, templ: np.ndarray, tmask: np.ndarray, angles,
         if ncc > best[0]:
             S = R.copy()
             S[:, 2] += np.array([loc[0] + x0, loc[1] + y0], dtype=float) - pad
-            best = (ncc, float(a), S)
+            best = (ncc, float(a), S, float(sc))
     return best
 
 
 def object_similarity(demo_grey: np.ndarray, demo_mask: np.ndarray, live_grey: np.ndarray,
-                      max_angle_deg: float = 30.0) -> np.ndarray | None:
-    """Rotation + shift of the demo's masked object into the live image, or None when nothing matches well.
+                      max_angle_deg: float = 30.0, scales=(1.0,)) -> np.ndarray | None:
+    """Rotation, scale + shift of the demo's masked object into the live image, or None when nothing matches well.
 
-    Coarse search at half resolution (less for big objects) over ±`max_angle_deg` in 4° steps, then full
-    resolution at ±2° around the best angle.
+    Coarse search at half resolution (less for big objects) over ±`max_angle_deg` in 4° steps and the given
+    scales, then full resolution at ±2° around the best angle, at the best scale. Scales matter when the camera
+    is at another height than in the demo (a new part starting from the home view): fine texture decorrelates
+    by 10% scale.
     """
     if demo_mask.sum() < 64:
         return None
@@ -127,16 +129,16 @@ def object_similarity(demo_grey: np.ndarray, demo_mask: np.ndarray, live_grey: n
     f = min(0.5, 64.0 / side) if side > 128 else 0.5
     small = lambda img: cv2.resize(img, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)  # noqa: E731
     t_small, m_small, (sx0, sy0) = _template(small(demo_grey), small(demo_mask.astype(np.uint8)) > 0)
-    ncc, angle, S_small = _best_match(small(live_grey), t_small, m_small,
-                                      np.arange(-max_angle_deg, max_angle_deg + 1e-6, 4))
+    ncc, angle, S_small, scale = _best_match(small(live_grey), t_small, m_small,
+                                             np.arange(-max_angle_deg, max_angle_deg + 1e-6, 4), scales=scales)
     if not ncc > _MIN_NCC:
         return None
     templ, tmask, (x0, y0) = _template(demo_grey, demo_mask)
     # Where the coarse match put the object's centre, in full-resolution live pixels: search only around it.
     c_small = np.array([(t_small.shape[1] - 1) / 2, (t_small.shape[0] - 1) / 2, 1.0])
     hint = (S_small @ c_small) / f
-    ncc, angle, S_t = _best_match(live_grey, templ, tmask, np.arange(angle - 2, angle + 2 + 1e-6, 1),
-                                  centre_hint=hint, radius=int(np.ceil(2 / f)) + 4)
+    ncc, angle, S_t, _ = _best_match(live_grey, templ, tmask, np.arange(angle - 2, angle + 2 + 1e-6, 1),
+                                     centre_hint=hint, radius=int(np.ceil(2 / f)) + 4, scales=(scale,))
     # A template larger than the image cannot be searched at full resolution: stay with the coarse result.
     if S_t is None or not ncc > _MIN_NCC:
         return None
