@@ -275,7 +275,8 @@ def _episode_lines(r: dict) -> list[str]:
     for tick, is_plan, e in timeline:
         if is_plan:
             parts = " -> ".join(f"{p['demo_id']}/{p['part']}" for p in e["parts"])
-            lines.append(f"  tick {tick:3d} plan ({e['why']}): {parts}  cost {e['cost']:.3f}")
+            cost = "random choice" if e["cost"] is None else f"cost {e['cost']:.3f}"
+            lines.append(f"  tick {tick:3d} plan ({e['why']}): {parts}  {cost}")
         else:
             what = "done" if e["event"] == "part_done" else f"FAILED: {e['reason']}"
             lines.append(f"  tick {tick:3d} part {e['part']} [{'+'.join(e['skills'])}] {what} "
@@ -283,6 +284,19 @@ def _episode_lines(r: dict) -> list[str]:
     if not r["success"]:
         lines.append(f"reason: {r['failure_reason']}")
     return lines
+
+
+def _tree_printer():
+    """A tick callback printing the tree with statuses to stderr whenever the display changes."""
+    import py_trees
+    last = [""]
+
+    def show(root, tick):
+        text = py_trees.display.unicode_tree(root, show_status=True)
+        if text != last[0]:
+            print(f"--- tick {tick}\n{text}", file=sys.stderr)
+            last[0] = text
+    return show
 
 
 def cmd_run(args) -> int:
@@ -304,17 +318,8 @@ def cmd_run(args) -> int:
     inputs = {k: str(v) for k, v in (("partition", args.partition), ("similarity", args.similarity)) if v is not None}
     cfg = EpisodeConfig(path, robot=args.robot, task=args.task, bank=args.bank, goal=goal, seed=args.seed,
                         inputs=inputs, faults=[parse_fault(f) for f in args.fault], max_ticks=args.max_ticks)
-    on_tick = None
-    if args.show_tree:
-        import py_trees
-        last = [""]
-
-        def on_tick(root, tick):
-            text = py_trees.display.unicode_tree(root, show_status=True)
-            if text != last[0]:
-                print(f"--- tick {tick}\n{text}", file=sys.stderr)
-                last[0] = text
-    result = run_episode(cfg, on_tick=on_tick, progress_factory=lambda n, d: _progress(n, d), gui=args.gui)
+    show = _tree_printer() if args.show_tree else None
+    result = run_episode(cfg, on_tick=show, progress_factory=lambda n, d: _progress(n, d), gui=args.gui)
     _emit(args, result, _episode_lines(result))
     return 0
 

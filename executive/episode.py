@@ -21,9 +21,11 @@ from executive.faults import Fault, FaultyCamera
 from executive.trees import load_tree, resolve_tree_path, tree_inputs
 from robots.errors import CompservoError
 from robots.sim.assets import get_shape
-from robots.sim.scenes import SceneConfig, TaskEnv, make_env, yaw_of
+from robots.config import load_robot_spec
+from robots.sim.scenes import SURFACE_SIZE, SceneConfig, TaskEnv, make_env, yaw_of
 from skills.behaviours import SkillContext
 from skills.memory import Bank, Demonstration
+from skills.memory.parts import skill_sequence
 from skills.planning import DemoGraph
 from skills.servoing.alignment import AlignmentConfig
 from skills.vision.flow import make_flow
@@ -122,7 +124,6 @@ class GraphCache:
         key = (int(parts), similarity)
         if key not in self.graphs:
             kwargs = {"encoder": str(self.bank_dir / "encoder.pt")} if similarity == "vinn" else {}
-            from skills.memory.parts import skill_sequence
             self.graphs[key] = DemoGraph(self.demos, int(parts), make_similarity(similarity, **kwargs),
                                          skills=skill_sequence(self.task, int(parts)),
                                          cache_path=self.bank_dir / "graph_cache.h5")
@@ -165,7 +166,6 @@ class StageTracker:
             dyaw = min(abs((yaw_of(T_obj) - yaw_of(T_hole) - s + np.pi) % (2 * np.pi) - np.pi) for s in self.symmetric)
             return d_xy < 0.005 and dyaw < np.deg2rad(5.0)
         local = np.linalg.inv(truth.T_world_fixture) @ T_obj
-        from robots.sim.scenes import SURFACE_SIZE
         return abs(local[0, 3]) < SURFACE_SIZE[0] / 2 and abs(local[1, 3]) < SURFACE_SIZE[1] / 2
 
     def result(self, success: bool) -> dict:
@@ -203,7 +203,6 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
     if task not in ("shape_sort", "pick_and_place"):
         raise CompservoError(f"{path}: the tree names no task (task=\"shape_sort\" or \"pick_and_place\" on its "
                              f"<BehaviorTree>) and none was given")
-    from robots.config import load_robot_spec
     load_robot_spec(cfg.robot)            # unknown robot -> a clear error before anything is built
     bank_dir = Path(cfg.bank) if cfg.bank else ensure_default_bank(task, cfg.robot, progress_factory)
     demos = open_bank(bank_dir, task, cfg.robot, cfg.demo_limit)

@@ -87,10 +87,12 @@ class Plan:
         return [n.part for n in self.nodes]
 
     def to_json(self) -> dict:
+        """Plain JSON (scores a random choice has not got are null, not NaN)."""
+        num = lambda x: None if x is None or not np.isfinite(x) else float(x)  # noqa: E731
         return {"parts": [{"demo_id": n.demo_id, "part": n.part.index, "skills": list(n.part.skills),
-                           "keyframes": [n.part.start, n.part.end], "score_in": s}
+                           "keyframes": [n.part.start, n.part.end], "score_in": num(s)}
                           for n, s in zip(self.nodes, self.scores)],
-                "goal_score": self.goal_score, "cost": self.cost, "combiner": self.combiner,
+                "goal_score": num(self.goal_score), "cost": num(self.cost), "combiner": self.combiner,
                 "alternatives": [{"demo_id": n.demo_id, "part": n.part.index, "cost": c} for n, c in self.alternatives],
                 "timings_ms": {k: round(v * 1e3, 3) for k, v in self.timings.items()}}
 

@@ -29,7 +29,7 @@ def test_shape_sort_episode_succeeds_and_reports_every_plan_and_part(small_bank)
     assert [p["event"] for p in r["parts"]] == ["part_done"] * 3
     assert [p["skills"] for p in r["parts"]] == [["locate"], ["grasp"], ["insert"]]
     assert r["ticks"] > 3 and r["sim_seconds"] > 1.0 and r["wall_seconds"] > 0
-    json.dumps(r)                                           # JSON-ready as it is
+    json.dumps(r, allow_nan=False)                          # strict JSON as it is
 
 
 def test_same_seed_twice_gives_the_same_result_apart_from_wall_times(small_bank):
@@ -55,6 +55,13 @@ def test_a_tree_written_here_from_shipped_nodes_runs(small_bank, tmp_path):
     assert r["success"], r["failure_reason"]
     assert [e["event"] for e in r["events"]] == ["home", "gripper", "home"]
     assert [p["skills"] for p in r["parts"]] == [["locate", "grasp"], ["insert"]]
+
+
+def test_flowcontrol_follows_one_random_demo_and_its_result_is_strict_json(small_bank):
+    r = run_episode(EpisodeConfig("flowcontrol", bank=small_bank, seed=2))
+    assert len(r["plans"]) == 1 and r["plans"][0]["cost"] is None and r["plans"][0]["combiner"] == "random"
+    assert len({p["demo_id"] for p in r["plans"][0]["parts"]}) == 1
+    json.dumps(r, allow_nan=False)
 
 
 def test_the_tick_budget_of_the_episode_ends_it(small_bank):
