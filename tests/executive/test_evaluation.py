@@ -72,3 +72,26 @@ def test_eval_rejects_bad_lists_and_executors(tmp_path, capsys):
     assert "cannot read the list 'a,b'" in capsys.readouterr().err
     assert main(["eval", "--task", "shape_sort"]) == 2
     assert "needs --task and --out" in capsys.readouterr().err
+
+
+def test_ablation_settings_reach_the_servo_and_the_labels(small_bank):
+    specs = grid(["shape_sort"], "shape_sort", "iiwa", small_bank, [3], [2], ["fs"], 1,
+                 alignment=(("any_yaw_prior", False),))
+    assert specs[0].label.endswith("|servo=any_yaw_prior=False")
+    assert dict(specs[0].alignment) == {"any_yaw_prior": False}
+
+
+def test_results_tables_put_our_numbers_beside_the_papers(tmp_path, monkeypatch):
+    from executive import experiments
+    monkeypatch.setattr(experiments, "RESULTS_DIR", tmp_path)
+    point = {"episodes": 40, "position_rate": 1.0, "grasp_rate": 0.9, "orientation_rate": 0.8}
+    (tmp_path / "e2.json").write_text(json.dumps({"points": [
+        {**point, "label": f"e2|{c}|{t}", "condition": c, "target": t, "success_rate": r}
+        for c, t, r in (("both_goal", "trapeze", 0.9), ("both_goal", "oval", 1.0), ("both_no_goal", "oval", 0.5))]}))
+    md = tmp_path / "RESULTS.md"
+    md.write_text("old tables\n" + experiments.NOTES_MARKER + "\nmy notes\n")
+    experiments.write_results_md(md)
+    text = md.read_text()
+    assert "| trapeze & oval | ✓ | 90 | 100 | 95 | 70/85/78 |" in text
+    assert "| trapeze & oval | – | – | 50 | 50 | 45/35/40 |" in text
+    assert text.endswith("\nmy notes\n") and "old tables" not in text
