@@ -235,9 +235,10 @@ def _reason_kind(reason: str) -> str:
 def write_outputs(points: list[dict], out: str | Path, title: str = "") -> dict[str, Path]:
     out = Path(out)
     (out / "summary.json").write_text(json.dumps(points, indent=1))
-    fields = [k for k in points[0] if k != "failure_reasons"] + ["failure_reasons"] if points else []
+    # Points may differ in their parameters (an ablation adds one): the columns are their union, in order.
+    fields = list(dict.fromkeys(k for p in points for k in p if k != "failure_reasons")) + ["failure_reasons"]
     with open(out / "summary.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
+        w = csv.DictWriter(f, fieldnames=fields, restval="")
         w.writeheader()
         for p in points:
             w.writerow({**p, "failure_reasons": json.dumps(p["failure_reasons"])})
