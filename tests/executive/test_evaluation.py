@@ -95,3 +95,13 @@ def test_results_tables_put_our_numbers_beside_the_papers(tmp_path, monkeypatch)
     assert "| trapeze & oval | ✓ | 90 | 100 | 95 | 70/85/78 |" in text
     assert "| trapeze & oval | – | – | 50 | 50 | 45/35/40 |" in text
     assert text.endswith("\nmy notes\n") and "old tables" not in text
+
+
+def test_summary_csv_has_the_union_of_the_points_parameters(tmp_path):
+    points = [{"label": "a", "demos": 5, "success_rate": 1.0, "failure_reasons": {}},
+              {"label": "b", "demos": 5, "servo": "any_yaw_prior=False", "success_rate": 0.5,
+               "failure_reasons": {"part failed": 2}}]
+    write_outputs(points, tmp_path, "t")
+    lines = (tmp_path / "summary.csv").read_text().splitlines()
+    assert lines[0] == "label,demos,success_rate,servo,failure_reasons"
+    assert lines[1].startswith("a,5,1.0,,") and "any_yaw_prior=False" in lines[2]
