@@ -170,7 +170,6 @@ def preset_e3(episodes: int = 40) -> list[EpisodeSpec]:
 
 PUSH = "push@6:0.03,-0.03,20"       # 3 cm + 3 cm and 20° during the grasp part (after locate, ~tick 5)
 DROP = "drop:0.3"
-PUSH_TURN = "push@6:0.02,0.02,60"
 
 
 def preset_faults(episodes: int = 40) -> list[EpisodeSpec]:
@@ -181,10 +180,6 @@ def preset_faults(episodes: int = 40) -> list[EpisodeSpec]:
     for fault in (PUSH, DROP):
         specs += grid(["shape_sort", "shape_sort_no_replan"], "shape_sort", "iiwa", bank, [3], [10], ["fs"],
                       episodes, faults=(fault,), prefix="faults|")
-    # Our servo follows a pushed shape within the part, so the push above needs no replanning. A push that turns
-    # the shape by 60° against a servo without the any-yaw prior makes the part fail: then replanning matters.
-    specs += grid(["shape_sort", "shape_sort_no_replan"], "shape_sort", "iiwa", bank, [3], [10], ["fs"],
-                  episodes, faults=(PUSH_TURN,), prefix="faults|", alignment=(("any_yaw_prior", False),))
     return specs
 
 
@@ -367,11 +362,9 @@ def results_tables() -> str:
     if fa:
         out += ["## faults — recovery with and without ReplanAfterPart (shape sort, iiwa, 10 demos, 3-P)", "",
                 "| fault | with ReplanAfterPart | without (plan once) |", "|---|---|---|"]
-        for fault, servo in sorted({(p["faults"], p.get("servo", "")) for p in fa["points"]}):
-            cell = {p["tree"]: _pct(p["success_rate"]) for p in fa["points"]
-                    if (p["faults"], p.get("servo", "")) == (fault, servo)}
-            what = f"`{fault}`" + (" (servo without the any-yaw prior)" if servo else "")
-            out.append(f"| {what} | {cell.get('shape_sort', '–')} | {cell.get('shape_sort_no_replan', '–')} |")
+        for fault in sorted({p["faults"] for p in fa["points"]}):
+            cell = {p["tree"]: _pct(p["success_rate"]) for p in fa["points"] if p["faults"] == fault}
+            out.append(f"| `{fault}` | {cell.get('shape_sort', '–')} | {cell.get('shape_sort_no_replan', '–')} |")
         out.append("")
     return "\n".join(out)
 
