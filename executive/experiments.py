@@ -214,9 +214,8 @@ def run_e4(queries: int = 40) -> dict:
     from executive.selection import bench_selection, selection_bank
     folder = selection_bank("shape_sort", "iiwa")
     if not (folder / "encoder.pt").exists():
-        from skills.memory import Bank
         from skills.vision.encoder_training import train_encoder
-        train_encoder(Bank.open(folder))
+        train_encoder(folder)
     rows = []
     for sim in ("fs", "keypoints", "vinn"):
         kwargs = {"encoder": str(folder / "encoder.pt")} if sim == "vinn" else None
