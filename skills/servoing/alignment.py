@@ -57,7 +57,9 @@ class AlignmentConfig:
     # The matches must look like the demo object. A flow that found no object (the robot fed forward to where the
     # demo's shape lay; the live shape lies elsewhere) still fits consistently: table texture under the old
     # outline, explained as a move of the object's height. Median grey-level differences of the inlier matches
-    # were 1-9 on correct alignments (12 dev episodes) and 17-21 on those; above this the attempt fails.
+    # were 1-9 on correct alignments (12 dev episodes) and 17-21 on those; above this the attempt fails. The
+    # oval's texture gave 15 on correct object-prior matches, so attempts from an object prior (whose template
+    # match checked the appearance already) are not gated.
     max_photometric_error: float = 12.0
     # DIS's patches are translational, so it underestimates an image rotation (one-shot yaw error ~5% of the
     # rotation). Above this rotation the flow is computed once more against the live image turned back by the
@@ -253,7 +255,9 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
     inl = fit.inliers
     out.pixel_pairs = (corr.demo_pixels[inl], corr.live_pixels[inl])
     out.photometric = _photometric_error(view.rgb, obs.rgb, *out.pixel_pairs)
-    if out.photometric > config.max_photometric_error:
+    # Object priors matched the demo object's appearance already (NCC); the gate is for the flows that did not:
+    # the plain attempt and the scene prior.
+    if not prior_name.startswith("object") and out.photometric > config.max_photometric_error:
         out = _failed(f"the matches do not look like the demo object (median grey difference {out.photometric:.0f} "
                       f"> {config.max_photometric_error:g})", obs, len(corr), fit, timings)
         out.prior = prior_name
