@@ -376,6 +376,12 @@ def cmd_eval(args) -> int:
         points = summarise(rows)
         files = write_outputs(points, args.out, title=f"{args.task} on the {args.robot}")
         lines = [f"wrote {files['json']}, {files['csv']}, {files['png']}"]
+    if args.preset == "e4":      # selection errors, not episodes
+        for p in points:
+            lines.append(f"  {p['name']}: position {p['position_ratio_to_random']:.2f}, yaw "
+                         f"{p['yaw_ratio_to_random']:.2f} of random's median error")
+        _emit(args, {"points": points}, lines)
+        return 0
     for p in points:
         lines.append(f"  {p['label']}: {p['success_rate']:.0%} of {p['episodes']}")
     _emit(args, {"points": [{"label": p["label"], "success_rate": p["success_rate"], "episodes": p["episodes"]}
