@@ -94,8 +94,7 @@ def _constructor_params(cls) -> set[str]:
 def check_tree(path: Path) -> None:
     """Name the file, node and port of the first problem a parse would hit (see module docstring)."""
     root = _document(path)
-    bt_main = main_tree(path, root)
-    del bt_main
+    main_tree(path, root)          # no main tree: reported before any node
     # Only nodes inside <BehaviorTree> elements: Groot2's <TreeNodesModel> describes node types, it builds nothing.
     for elem in (e for bt in root.findall("BehaviorTree") for e in bt.iter()):
         tag = elem.tag
