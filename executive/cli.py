@@ -300,7 +300,7 @@ def _tree_printer():
 
 
 def cmd_run(args) -> int:
-    from executive.episode import EpisodeConfig, load_goal, run_episode
+    from executive.episode import EpisodeConfig, load_goal_for_robot, run_episode
     from executive.faults import parse_fault
     from executive.trees import resolve_tree_path
 
@@ -309,12 +309,7 @@ def cmd_run(args) -> int:
     if args.task is not None and args.task not in TASKS:
         raise CompservoError(f"unknown task '{args.task}'; choose one of: {', '.join(TASKS)}")
     path = resolve_tree_path(args.tree)
-    goal = None
-    if args.goal:
-        # Goal images must match the camera the bank was recorded with: the robot's camera size.
-        from robots.config import load_robot_spec
-        cam = load_robot_spec(args.robot).camera
-        goal = load_goal(args.goal, (cam.height, cam.width))
+    goal = load_goal_for_robot(args.goal, args.robot) if args.goal else None
     inputs = {k: str(v) for k, v in (("partition", args.partition), ("similarity", args.similarity)) if v is not None}
     cfg = EpisodeConfig(path, robot=args.robot, task=args.task, bank=args.bank, goal=goal, seed=args.seed,
                         inputs=inputs, faults=[parse_fault(f) for f in args.fault], max_ticks=args.max_ticks)

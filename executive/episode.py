@@ -113,6 +113,12 @@ def load_goal(path: str | Path, size: tuple[int, int]) -> Frame:
     return Frame(np.ascontiguousarray(rgb), depth, K)
 
 
+def load_goal_for_robot(path: str | Path, robot: str) -> Frame:
+    """A goal frame checked against the robot's camera size (the size the bank was recorded at)."""
+    cam = load_robot_spec(robot).camera
+    return load_goal(path, (cam.height, cam.width))
+
+
 class GraphCache:
     """The episode's demonstration graphs by (partition, similarity); edges cached in the bank folder."""
 

@@ -53,14 +53,10 @@ class EpisodeSpec:
 
 def run_spec(spec: EpisodeSpec) -> dict:
     """One episode of a sweep; a compact row (the full episode result minus plans and events)."""
-    from executive.episode import EpisodeConfig, load_goal, run_episode
+    from executive.episode import EpisodeConfig, load_goal_for_robot, run_episode
     from executive.faults import parse_fault
     inputs = {k: str(v) for k, v in (("partition", spec.partition), ("similarity", spec.similarity)) if v is not None}
-    goal = None
-    if spec.goal:
-        from robots.config import load_robot_spec
-        cam = load_robot_spec(spec.robot).camera
-        goal = load_goal(spec.goal, (cam.height, cam.width))
+    goal = load_goal_for_robot(spec.goal, spec.robot) if spec.goal else None
     scene = {k: tuple(v) if isinstance(v, list) else v for k, v in spec.scene}
     r = run_episode(EpisodeConfig(spec.tree, robot=spec.robot, task=spec.task, bank=spec.bank,
                                   demo_limit=spec.demos, goal=goal, seed=spec.seed, inputs=inputs,
