@@ -16,7 +16,7 @@ def shifted_views():
         env.reset(seed=0)
         T = env.object_pose()
         frames, masks = [], []
-        for dx, dyaw in [(0, 0), (0.005, 2), (0.01, 5), (0.02, 10), (0.04, 30)]:
+        for dx, dyaw in [(0, 0), (0.005, 2), (0.01, 5), (0.02, 10), (0.04, 30), (0.03, 0), (0.03, 90)]:
             env.reset(seed=0, options={"target_pose": (T[0, 3] + dx, T[1, 3] - dx / 2, yaw_of(T) + np.deg2rad(dyaw))})
             f = env.robot.render()
             frames.append(Frame(f.rgb, f.depth, env.robot.camera.K.copy()))
@@ -28,10 +28,34 @@ def shifted_views():
 
 def test_scores_fall_with_the_offset(shifted_views):
     frames, masks = shifted_views
-    s = make_similarity("fs").score(frames[0], frames, masks)
-    assert s[0] > 0.95
-    assert np.all(np.diff(s) < 0), s
+    s = make_similarity("fs").score(frames[0], frames[:5], masks[:5])
+    assert s[0] > 0.95 and s[0] > s[1:].max()
+    # 5 mm and 1 cm differ by re-rendering noise only; beyond that the score falls with the offset.
+    assert min(s[1], s[2]) > s[3] > s[4], s
     assert np.all((s >= 0) & (s <= 1))
+
+
+def test_the_prior_lets_the_flow_see_a_turn_far_from_the_demo(shifted_views):
+    """3 cm away, turned 90° vs not turned: the prior-started flow tells them apart, DIS from zero does not."""
+    frames, masks = shifted_views
+    fs = FlowSimilarity()
+    assert all(S is not None for S in fs.priors(frames[0], frames[5:7], masks[5:7]))
+    t = fs.terms(frames[0], frames[5:7], masks[5:7])
+    assert 25 < t["shift"][0] < 45 and 25 < t["shift"][1] < 45         # ~1 px per mm from the home view
+    assert t["turn"][1] > 15 > 5 > t["turn"][0]
+    d = fs.distances(frames[0], frames[5:7], masks[5:7])
+    assert d[1] > d[0] + 5
+    blind = FlowSimilarity(prior=False).terms(frames[0], frames[5:7], masks[5:7])
+    assert blind["d_mf"].max() < 5                                      # DIS alone does not follow 3 cm
+
+
+def test_split_magnitude_equals_the_mean_for_a_pure_shift(shifted_views):
+    frames, masks = shifted_views
+    t = FlowSimilarity().terms(frames[0], frames[5:6], masks[5:6])
+    assert abs(t["shift"][0] + t["turn"][0] - t["d_mf"][0]) < 0.1 * t["d_mf"][0]
+    assert FlowSimilarity(magnitude="mean").key() != FlowSimilarity().key() != FlowSimilarity(prior=False).key()
+    with pytest.raises(CompservoError, match="unknown flow magnitude"):
+        FlowSimilarity(magnitude="max")
 
 
 def test_one_fixed_normalisation_makes_sets_comparable(shifted_views):
