@@ -97,21 +97,42 @@ class ObjectFeatureMotion:
 
     def estimate(self, demo: tuple[np.ndarray, np.ndarray | None],
                  live: tuple[np.ndarray, np.ndarray | None]) -> np.ndarray | None:
-        (p0, d0), (p1, d1) = demo, live
-        if d0 is None or d1 is None or len(p0) < self.min_inliers or len(p1) < 2:
-            return None
-        good = [m[0] for m in cv2.BFMatcher(cv2.NORM_L2).knnMatch(d0, d1, k=2)
-                if len(m) == 2 and m[0].distance < self.ratio * m[1].distance]
-        if len(good) < self.min_inliers:
-            return None
-        S, inliers = cv2.estimateAffinePartial2D(p0[[m.queryIdx for m in good]], p1[[m.trainIdx for m in good]],
-                                                 method=cv2.RANSAC, ransacReprojThreshold=self.reprojection_px)
-        if S is None or inliers is None or int(inliers.sum()) < self.min_inliers:
-            return None
-        scale = float(np.hypot(S[0, 0], S[1, 0]))
-        if not self.scale_range[0] <= scale <= self.scale_range[1]:
-            return None
-        return S
+        return self.estimate_many([demo], live)[0]
+
+    def estimate_many(self, demos: list[tuple[np.ndarray, np.ndarray | None]],
+                      live: tuple[np.ndarray, np.ndarray | None]) -> list[np.ndarray | None]:
+        """One S (or None) per demo; all demos' descriptors are matched into the live ones in one call."""
+        p1, d1 = live
+        out: list[np.ndarray | None] = [None] * len(demos)
+        usable = [i for i, (p0, d0) in enumerate(demos) if d0 is not None and len(p0) >= self.min_inliers]
+        if d1 is None or len(p1) < 2 or not usable:
+            return out
+        # Rows are independent: each demo descriptor's two nearest live descriptors, as per-demo matching gives.
+        # One BLAS product for all demos (squared L2 = |a|² + |b|² − 2ab) is ~2x faster than OpenCV's BFMatcher.
+        a = np.concatenate([demos[i][1] for i in usable]).astype(np.float32)
+        b = np.asarray(d1, dtype=np.float32)
+        d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * (a @ b.T)
+        two = np.argpartition(d2, 1, axis=1)[:, :2]
+        pair = np.take_along_axis(d2, two, axis=1)
+        order = np.argsort(pair, axis=1)
+        nearest = np.take_along_axis(two, order, axis=1)[:, 0]
+        best, second = np.sqrt(np.maximum(np.sort(pair, axis=1), 0)).T
+        passes = best < self.ratio * second
+        start = 0
+        for i in usable:
+            p0 = demos[i][0]
+            rows = np.arange(start, start + len(p0))
+            start += len(p0)
+            good = rows[passes[rows]]
+            if len(good) < self.min_inliers:
+                continue
+            S, inliers = cv2.estimateAffinePartial2D(p0[good - rows[0]], p1[nearest[good]], method=cv2.RANSAC,
+                                                     ransacReprojThreshold=self.reprojection_px)
+            if S is None or inliers is None or int(inliers.sum()) < self.min_inliers:
+                continue
+            if self.scale_range[0] <= float(np.hypot(S[0, 0], S[1, 0])) <= self.scale_range[1]:
+                out[i] = S
+        return out
 
 
 def _template(grey: np.ndarray, mask: np.ndarray, pad: int = 2):

@@ -21,14 +21,14 @@ Two departures from the paper, both measured on the shape-sort home view (camera
   turn, but when both occur the turn's zero-mean field adds only to second order (mean ‖t + v‖ ≈ |t| for
   |v| < |t|): a shape 3 cm away scored the same at 0° and 90°. On 40 development scenes (seeds 7000+, 20 demos)
   the demo chosen for the first part had position / yaw errors of 0.28 / 0.55 of a random choice's with "mean"
-  and 0.30 / 0.46 with "split" (without the prior: 0.24 / 0.95).
+  and 0.32 / 0.43 with "split" (without the prior, the old FS: 0.21 / 0.88).
 
 The photometric error is taken on images blurred by σ = 1 px: TinyRenderer samples textures without mipmapping,
 and the aliased texture otherwise left a floor of ~25 grey levels on any re-rendered pose (~12 blurred), which
 is noise next to the flow term.
 
-d measured with the shape moved against the demo's (defaults): same pose 0 (score 1.0); 5 mm / 2° 17 (0.71);
-1 cm / 5° 16 (0.72); 2 cm / 10° 24 (0.62); 3 cm / 20° 34 (0.51); 4 cm / 30° 43 (0.42); 3 cm / 90° 54 (0.34);
+d measured with the shape moved against the demo's (defaults): same pose 0 (score 1.0); 5 mm / 2° 17 (0.72);
+1 cm / 5° 17 (0.72); 2 cm / 10° 24 (0.62); 3 cm / 20° 34 (0.51); 4 cm / 30° 43 (0.43); 3 cm / 90° 53 (0.35);
 without a prior the flow stays ~0 and such offsets give 100–140 (≤ 0.14). Differences under ~5 grey levels
 (here 5 mm vs 1 cm) are re-rendering noise. With the product combiner the chosen path does not depend on
 `scale` (costs are d / scale); it sets how the inverted-sum combiner weighs edges.
@@ -40,23 +40,38 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from robots.errors import CompservoError
 from skills.vision.flow import DISFlow
-from skills.vision.global_motion import ObjectFeatureMotion, warp_back
+from skills.vision.global_motion import ObjectFeatureMotion
 from skills.vision.masks import mask_window
 from skills.vision.similarity import Frame, check_inputs
 
 _CROP_MARGIN = 48   # pixels around the candidate's mask: flow is only needed there
+_PRIOR_CROP_MARGIN = 32   # after a prior only a small residual is left: a smaller window for DIS
 _MEMO_SIZE = 4096   # demo-side feature sets kept for the prior
 MAGNITUDES = ("split", "mean")
 
 
 def _smooth(rgb: np.ndarray) -> np.ndarray:
     return cv2.GaussianBlur(rgb, (0, 0), 1.0)
+
+
+@dataclass(frozen=True)
+class _DemoSide:
+    """What FS needs of one demo frame and mask; computed once per content (a planner rescores the same starts)."""
+    ys: np.ndarray                 # mask pixel rows
+    xs: np.ndarray                 # mask pixel columns
+    window: tuple[int, int, int, int]
+    grey: np.ndarray               # the window, grey: DIS input
+    prior_window: tuple[int, int, int, int]
+    prior_grey: np.ndarray         # the smaller window used after a prior
+    pixels: np.ndarray             # (n, 3) float64 blurred RGB at the mask pixels
+    features: tuple | None         # masked SIFT for the prior
 
 
 class FlowSimilarity:
@@ -69,47 +84,63 @@ class FlowSimilarity:
         self.k, self.scale, self.preset, self.magnitude = float(k), float(scale), preset, magnitude
         self._flow = DISFlow(preset)
         self._prior = ObjectFeatureMotion() if prior else None
-        self._memo: dict[str, tuple] = {}
+        self._memo: dict[str, _DemoSide] = {}
 
     def key(self) -> str:
         prior = self._prior.key() if self._prior is not None else "none"
-        return (f"fs(k={self.k:g},scale={self.scale:g},flow=dis-{self.preset},crop={_CROP_MARGIN},prior={prior},"
-                f"magnitude={self.magnitude})")
+        return (f"fs(k={self.k:g},scale={self.scale:g},flow=dis-{self.preset},"
+                f"crop={_CROP_MARGIN}/{_PRIOR_CROP_MARGIN},prior={prior},magnitude={self.magnitude})")
 
-    def _demo_features(self, frame: Frame, mask: np.ndarray, grey: np.ndarray):
-        """Masked SIFT of a demo frame, memoised by content: a planner scores the same starts at every replan."""
+    def _demo_side(self, frame: Frame, mask: np.ndarray) -> _DemoSide:
+        """The demo side, memoised by content (a pure cache: same pixels and mask, same result)."""
         key = hashlib.sha1(np.ascontiguousarray(frame.rgb).tobytes())
         key.update(np.packbits(np.ascontiguousarray(mask, dtype=bool)).tobytes())
         k = key.hexdigest()
-        feats = self._memo.get(k)
-        if feats is None:
-            feats = self._prior.describe(grey, mask)
+        side = self._memo.get(k)
+        if side is None:
+            ys, xs = np.nonzero(mask)
+            grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
+            crop = lambda b: np.ascontiguousarray(grey[b[0]:b[1], b[2]:b[3]])  # noqa: E731
+            window, prior_window = mask_window(mask, _CROP_MARGIN), mask_window(mask, _PRIOR_CROP_MARGIN)
+            feats = self._prior.describe(grey, mask) if self._prior is not None else None
+            side = _DemoSide(ys, xs, window, crop(window), prior_window, crop(prior_window),
+                             _smooth(frame.rgb)[ys, xs].astype(np.float64), feats)
             if len(self._memo) >= _MEMO_SIZE:
-                self._memo.pop(next(iter(self._memo)))
-            self._memo[k] = feats
-        return feats
+                self._memo.pop(next(iter(self._memo)))       # oldest first: dicts keep insertion order
+            self._memo[k] = side
+        return side
 
     def priors(self, query: Frame, candidates: Sequence[Frame], masks: Sequence[np.ndarray]) -> list:
         """Per candidate, the similarity S (query ≈ S · demo) that starts its flow, or None (flow from zero)."""
-        if self._prior is None or not candidates:
-            return [None] * len(candidates)
-        live = self._prior.describe(cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY))
-        return [self._prior.estimate(self._demo_features(c, m, cv2.cvtColor(c.rgb, cv2.COLOR_RGB2GRAY)), live)
-                for c, m in zip(candidates, masks)]
+        return self._priors(cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY),
+                            [self._demo_side(c, m) for c, m in zip(candidates, masks)])
+
+    def _priors(self, query_grey: np.ndarray, sides: list[_DemoSide]) -> list:
+        if self._prior is None or not sides:
+            return [None] * len(sides)
+        return self._prior.estimate_many([s.features for s in sides], self._prior.describe(query_grey))
 
     def terms(self, query: Frame, candidates: Sequence[Frame], masks: Sequence[np.ndarray]) -> dict[str, np.ndarray]:
         """Per candidate: photometric error `d_rp` (grey levels), the paper's mean flow magnitude `d_mf`, and
         its split into `shift` (magnitude of the mean flow) and `turn` (mean magnitude of flow minus its mean), px."""
         check_inputs(query, candidates, masks, "fs")
         h, w = query.size
-        idx, ys, xs, fu, fv, demo_px = [], [], [], [], [], []
-        for i, (c, m, S) in enumerate(zip(candidates, masks, self.priors(query, candidates, masks))):
-            my, mx = np.nonzero(m)
-            y0, y1, x0, x1 = mask_window(m, _CROP_MARGIN)
-            target = query.rgb if S is None else warp_back(query.rgb, S)
-            flow = self._flow.flow(np.ascontiguousarray(c.rgb[y0:y1, x0:x1]),
-                                   np.ascontiguousarray(target[y0:y1, x0:x1]))
-            f = flow[my - y0, mx - x0].astype(np.float64)
+        sides = [self._demo_side(c, m) for c, m in zip(candidates, masks)]
+        query_grey = cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY)
+        idx, ys, xs, fu, fv = [], [], [], [], []
+        for i, (d, S) in enumerate(zip(sides, self._priors(query_grey, sides))):
+            my, mx = d.ys, d.xs
+            y0, y1, x0, x1 = d.window if S is None else d.prior_window
+            if S is None:
+                demo, target = d.grey, query_grey[y0:y1, x0:x1]
+            else:
+                # The query warped back by S, on the window only: crop pixel p samples the query at S·(p + origin).
+                S_crop = S.copy()
+                S_crop[:, 2] += S[:, :2] @ np.array([x0, y0], dtype=float)
+                demo = d.prior_grey
+                target = cv2.warpAffine(query_grey, S_crop, (x1 - x0, y1 - y0),
+                                        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+            f = self._flow.flow(demo, np.ascontiguousarray(target))[my - y0, mx - x0].astype(np.float64)
             if S is not None:
                 # Residual in the warped-back query composed with the prior: demo x -> query S·(x + r(x)).
                 px, py = mx + f[:, 0], my + f[:, 1]
@@ -120,11 +151,10 @@ class FlowSimilarity:
             xs.append(mx)
             fu.append(f[:, 0])
             fv.append(f[:, 1])
-            demo_px.append(_smooth(c.rgb)[my, mx])
+        demo_px = np.concatenate([d.pixels for d in sides])
         # All candidates' mask pixels in one flat batch: bilinear lookup of the query at x + u(x).
         idx, ys, xs = np.concatenate(idx), np.concatenate(ys), np.concatenate(xs)
         fu, fv = np.concatenate(fu), np.concatenate(fv)
-        demo_px = np.concatenate(demo_px).astype(np.float64)
         qx, qy = xs + fu, ys + fv
         inside = (qx >= 0) & (qx <= w - 1) & (qy >= 0) & (qy <= h - 1)
         x0 = np.clip(np.floor(qx), 0, w - 2).astype(np.int64)
