@@ -5,7 +5,8 @@ locate → grasp → insert; any part of any demo (also of another task) may fil
 Edge i → j (consecutive layers) has the weight sim(end frame of i, start frame of j) on j's mask, cached beside
 the bank. A query attaches the live frame to every first-layer start and the goal frame (or a goal-less sink) to
 every last-layer end, and finds the cheapest path exactly by dynamic programming over the layers:
-cost = Σ −log(score) (product of pseudo-probabilities, the default) or Σ (1 − score) (the inverted sum).
+cost = Σ −log(score) (product of pseudo-probabilities, the default) or Σ (1 − score) (the inverted sum), with
+the goal edge weighted by `goal_weight` (DEFAULT_GOAL_WEIGHT; 1 is the paper's plain product).
 Without skill labels (`skills="any"`) every end → start pair is an edge and the path is found with Dijkstra.
 """
 from __future__ import annotations
@@ -25,6 +26,13 @@ from skills.planning.cache import EdgeCache, frame_hash
 from skills.vision.similarity import Frame, Similarity
 
 COMBINERS = ("product", "inverted_sum")
+# The goal edge's cost counts this many times. The goal says which outcome the user wants; the live edge only
+# says which demo starts nearest. With weight 1, a demo whose shape lies 10 cm nearer at the start (FS d ~100
+# lower) outweighed a placed shape that does not match the goal (FS d only ~50 higher: the surface around it
+# matches and dilutes the difference). On the goal-conditioning bench's development scenes (trapeze and oval
+# demos, 40 queries, seeds 8000+), goal-shape ends with 3-P / 1-P: weight 1 78-83 % / 75-88 %, 1.5 97-100 % /
+# 85-98 %, 2 100 % / 98-100 %, 3 100 % / 100 %; without a goal the share of trapeze plans stays 52 %.
+DEFAULT_GOAL_WEIGHT = 3.0
 _MIN_SCORE = 1e-9
 
 
@@ -237,7 +245,8 @@ class DemoGraph:
 
     # --- queries --------------------------------------------------------------------------------------------
     def plan(self, live: Frame, goal: Frame | None = None, start_layer: int = 0, exclude: Iterable[str] = (),
-             combiner: str = "product", shortlist: int | None = None) -> Plan:
+             combiner: str = "product", shortlist: int | None = None,
+             goal_weight: float = DEFAULT_GOAL_WEIGHT) -> Plan:
         """Cheapest path from the live frame through layers start_layer.. to the goal (or the sink).
 
         `exclude` holds node keys ("demo_id/part_index") that failed before and must not be chosen again;
@@ -245,7 +254,7 @@ class DemoGraph:
         """
         edge_cost(np.zeros(1), combiner)   # validates the combiner name
         if not self.labelled:
-            return self._plan_any(live, goal, set(exclude), combiner)
+            return self._plan_any(live, goal, set(exclude), combiner, goal_weight)
         if not 0 <= start_layer < len(self.layers):
             raise CompservoError(f"start layer {start_layer} out of range: the graph has {len(self.layers)} layers")
         excluded = set(exclude)
@@ -259,7 +268,7 @@ class DemoGraph:
         goal_scores = None
         if goal is not None:
             goal_scores = self._attach(goal, layers[-1], at_start=False, shortlist=shortlist)
-            g_last = edge_cost(goal_scores, combiner)
+            g_last = goal_weight * edge_cost(goal_scores, combiner)
         t2 = time.perf_counter()
         # Excluded nodes are blocked by an infinite cost on the way into them.
         block = [np.where([n.key in excluded for n in layer], np.inf, 0.0) for layer in layers]
@@ -278,7 +287,8 @@ class DemoGraph:
         return Plan(nodes, scores, None if goal_scores is None else float(goal_scores[idx[-1]]), cost,
                     combiner, alternatives, {"live_scoring": t1 - t0, "goal_scoring": t2 - t1, "path": t3 - t2})
 
-    def _plan_any(self, live: Frame, goal: Frame | None, excluded: set[str], combiner: str) -> Plan:
+    def _plan_any(self, live: Frame, goal: Frame | None, excluded: set[str], combiner: str,
+                  goal_weight: float = DEFAULT_GOAL_WEIGHT) -> Plan:
         """Unlabelled graph: Dijkstra from the live frame over every part to the goal (or the sink)."""
         t0 = time.perf_counter()
         nodes = self.layers[0]
@@ -293,7 +303,8 @@ class DemoGraph:
         inner[:, ~ok] = np.inf
         np.fill_diagonal(inner, np.inf)
         C[1:n + 1, 1:n + 1] = inner
-        C[1:n + 1, n + 1] = np.where(ok, edge_cost(goal_s, combiner) if goal is not None else 0.0, np.inf)
+        C[1:n + 1, n + 1] = np.where(ok, goal_weight * edge_cost(goal_s, combiner) if goal is not None else 0.0,
+                                     np.inf)
         # csgraph treats 0 as "no edge": shift by a tiny epsilon so zero-cost edges survive.
         finite = np.isfinite(C)
         M = csr_matrix(np.where(finite, C + 1e-12, 0.0))

@@ -61,6 +61,26 @@ def _smooth(rgb: np.ndarray) -> np.ndarray:
     return cv2.GaussianBlur(rgb, (0, 0), 1.0)
 
 
+def _photometric(query_px: np.ndarray, fu, fv, xs: np.ndarray, ys: np.ndarray, demo_px: np.ndarray) -> np.ndarray:
+    """Per demo pixel (xs, ys): RGB L2 error of the query (float32) sampled bilinearly at x + u(x) vs the demo."""
+    h, w = query_px.shape[:2]
+    qx = np.asarray(xs + fu, dtype=np.float32)
+    qy = np.asarray(ys + fv, dtype=np.float32)
+    inside = (qx >= 0) & (qx <= w - 1) & (qy >= 0) & (qy <= h - 1)
+    # cv2.remap is OpenCV's bilinear lookup; the points go in as rows of a map (its sides must stay < 32767).
+    n = qx.size
+    cols = 1024
+    rows = -(-n // cols)
+    pad = rows * cols - n
+    mx = np.pad(qx, (0, pad)).reshape(rows, cols)
+    my = np.pad(qy, (0, pad)).reshape(rows, cols)
+    warped = cv2.remap(query_px, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).reshape(-1, 3)[:n]
+    err = np.linalg.norm(warped - demo_px, axis=1)
+    # A pixel that flows out of the query's view gets the largest photometric error it could have.
+    err[~inside] = 255.0 * np.sqrt(3.0)
+    return err
+
+
 @dataclass(frozen=True)
 class _DemoSide:
     """What FS needs of one demo frame and mask; computed once per content (a planner rescores the same starts)."""
@@ -70,7 +90,7 @@ class _DemoSide:
     grey: np.ndarray               # the window, grey: DIS input
     prior_window: tuple[int, int, int, int]
     prior_grey: np.ndarray         # the smaller window used after a prior
-    pixels: np.ndarray             # (n, 3) float64 blurred RGB at the mask pixels
+    pixels: np.ndarray             # (n, 3) float32 blurred RGB at the mask pixels
     features: tuple | None         # masked SIFT for the prior
 
 
@@ -104,7 +124,7 @@ class FlowSimilarity:
             window, prior_window = mask_window(mask, _CROP_MARGIN), mask_window(mask, _PRIOR_CROP_MARGIN)
             feats = self._prior.describe(grey, mask) if self._prior is not None else None
             side = _DemoSide(ys, xs, window, crop(window), prior_window, crop(prior_window),
-                             _smooth(frame.rgb)[ys, xs].astype(np.float64), feats)
+                             _smooth(frame.rgb)[ys, xs].astype(np.float32), feats)
             if len(self._memo) >= _MEMO_SIZE:
                 self._memo.pop(next(iter(self._memo)))       # oldest first: dicts keep insertion order
             self._memo[k] = side
@@ -124,12 +144,22 @@ class FlowSimilarity:
         """Per candidate: photometric error `d_rp` (grey levels), the paper's mean flow magnitude `d_mf`, and
         its split into `shift` (magnitude of the mean flow) and `turn` (mean magnitude of flow minus its mean), px."""
         check_inputs(query, candidates, masks, "fs")
-        h, w = query.size
         sides = [self._demo_side(c, m) for c, m in zip(candidates, masks)]
         query_grey = cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY)
-        idx, ys, xs, fu, fv = [], [], [], [], []
+        query_px = _smooth(query.rgb).astype(np.float32)
+        idx, fu, fv = [], [], []
         for i, (d, S) in enumerate(zip(sides, self._priors(query_grey, sides))):
             my, mx = d.ys, d.xs
+            if S is not None:
+                # A prior must explain the query better than no motion at all: a wrong fit (features matched on
+                # repeated structure) would otherwise throw the flow, and the score, far off.
+                # ~500 evenly spread mask pixels are plenty for the comparison.
+                sub = slice(None, None, max(1, mx.size // 512))
+                sx, sy, spx = mx[sub], my[sub], d.pixels[sub]
+                moved = S[:, :2] @ np.stack([sx, sy]) + S[:, 2:]
+                if (_photometric(query_px, moved[0] - sx, moved[1] - sy, sx, sy, spx).mean()
+                        >= _photometric(query_px, 0.0, 0.0, sx, sy, spx).mean()):
+                    S = None
             y0, y1, x0, x1 = d.window if S is None else d.prior_window
             if S is None:
                 demo, target = d.grey, query_grey[y0:y1, x0:x1]
@@ -147,25 +177,12 @@ class FlowSimilarity:
                 f = np.stack([S[0, 0] * px + S[0, 1] * py + S[0, 2] - mx,
                               S[1, 0] * px + S[1, 1] * py + S[1, 2] - my], axis=1)
             idx.append(np.full(my.size, i))
-            ys.append(my)
-            xs.append(mx)
             fu.append(f[:, 0])
             fv.append(f[:, 1])
-        demo_px = np.concatenate([d.pixels for d in sides])
-        # All candidates' mask pixels in one flat batch: bilinear lookup of the query at x + u(x).
-        idx, ys, xs = np.concatenate(idx), np.concatenate(ys), np.concatenate(xs)
-        fu, fv = np.concatenate(fu), np.concatenate(fv)
-        qx, qy = xs + fu, ys + fv
-        inside = (qx >= 0) & (qx <= w - 1) & (qy >= 0) & (qy <= h - 1)
-        x0 = np.clip(np.floor(qx), 0, w - 2).astype(np.int64)
-        y0 = np.clip(np.floor(qy), 0, h - 2).astype(np.int64)
-        ax, ay = np.clip(qx - x0, 0, 1)[:, None], np.clip(qy - y0, 0, 1)[:, None]
-        img = _smooth(query.rgb).astype(np.float64)
-        warped = ((1 - ay) * ((1 - ax) * img[y0, x0] + ax * img[y0, x0 + 1])
-                  + ay * ((1 - ax) * img[y0 + 1, x0] + ax * img[y0 + 1, x0 + 1]))
-        photometric = np.linalg.norm(warped - demo_px, axis=1)
-        # A pixel that flows out of the query's view gets the largest photometric error it could have.
-        photometric[~inside] = 255.0 * np.sqrt(3.0)
+        # All candidates' mask pixels in one flat batch.
+        idx, fu, fv = np.concatenate(idx), np.concatenate(fu), np.concatenate(fv)
+        photometric = _photometric(query_px, fu, fv, np.concatenate([d.xs for d in sides]),
+                                   np.concatenate([d.ys for d in sides]), np.concatenate([d.pixels for d in sides]))
         n = len(candidates)
         count = np.bincount(idx, minlength=n)
         mean = lambda v: np.bincount(idx, weights=v, minlength=n) / count  # noqa: E731

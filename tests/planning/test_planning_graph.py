@@ -6,6 +6,7 @@ import pytest
 
 from robots.errors import CompservoError
 from skills.planning import DemoGraph, best_layered_path, edge_cost
+from skills.planning.graph import DEFAULT_GOAL_WEIGHT
 from skills.vision.similarity import Frame
 
 
@@ -102,8 +103,12 @@ def test_goal_frame_pulls_the_path_to_matching_ends(demos):
     assert planned.goal_score is not None
     ends = g._attach(goal, g.layers[0], at_start=False)
     starts = g._attach(live, g.layers[0], at_start=True)
-    best = int(np.argmin(-np.log(starts) - np.log(ends)))
-    assert planned.nodes[0] == g.layers[0][best]
+    for weight in (DEFAULT_GOAL_WEIGHT, 1.0, 10.0):
+        best = int(np.argmin(-np.log(starts) - weight * np.log(ends)))
+        assert g.plan(live, goal=goal, goal_weight=weight).nodes[0] == g.layers[0][best]
+    assert planned.nodes[0] == g.plan(live, goal=goal, goal_weight=DEFAULT_GOAL_WEIGHT).nodes[0]
+    # A heavy goal weight ends in the demo the goal was taken from.
+    assert g.plan(live, goal=goal, goal_weight=10.0).nodes[0].demo_id == "demo_0003"
 
 
 def test_edge_cache_reuses_and_extends(demos, make_demo, tmp_path):
