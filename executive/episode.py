@@ -19,9 +19,9 @@ from py_trees.common import Status
 
 from executive.faults import Fault, FaultyCamera
 from executive.trees import load_tree, resolve_tree_path, tree_inputs
+from robots.config import load_robot_spec
 from robots.errors import CompservoError
 from robots.sim.assets import get_shape
-from robots.config import load_robot_spec
 from robots.sim.scenes import SURFACE_SIZE, SceneConfig, TaskEnv, make_env, yaw_of
 from skills.behaviours import SkillContext
 from skills.memory import Bank, Demonstration
@@ -69,6 +69,11 @@ def open_bank(folder: Path, task: str, robot: str, limit: int | None = None) -> 
     tasks = sorted({d.task for d in demos.values()})
     if task not in tasks:
         raise CompservoError(f"bank {folder} is a {'/'.join(tasks)} bank but the tree's task is {task}")
+    recorded = (bank.info() or {}).get("robot_setup", {}).get(robot)
+    if recorded is not None and recorded != load_robot_spec(robot).view_fingerprint():
+        raise CompservoError(f"bank {folder} was recorded with another {robot} setup (home pose, camera, TCP or "
+                             f"workspace in robots/data/{robot}.yaml changed since); its views no longer match the "
+                             f"robot's: record it again (a default bank: delete the folder, the next run records it)")
     return demos
 
 

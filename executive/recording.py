@@ -149,5 +149,8 @@ def record_bank(env: TaskEnv, bank: Bank, demos: int, seed: int, frame_images: b
     elapsed = time.perf_counter() - t0
     sizes = [bank.path(i).stat().st_size for i in ids]
     prev = bank.info() or {}
-    bank.write_info(recorded=prev.get("recorded", 0) + len(ids), attempted=prev.get("attempted", 0) + attempted)
+    setups = dict(prev.get("robot_setup", {}))
+    setups[env.robot.spec.name] = env.robot.spec.view_fingerprint()
+    bank.write_info(recorded=prev.get("recorded", 0) + len(ids), attempted=prev.get("attempted", 0) + attempted,
+                    robot_setup=setups)
     return RecordResult(len(ids), attempted, elapsed / max(1, len(ids)), float(np.median(sizes)) if sizes else 0.0, ids)

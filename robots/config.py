@@ -1,6 +1,7 @@
 """Per-robot data (URDF source, TCP offset, camera mount, joint limits, home) read from robots/data/*.yaml."""
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -95,6 +96,18 @@ class RobotSpec:
     @property
     def dof(self) -> int:
         return len(self.joint_names)
+
+    def view_fingerprint(self) -> str:
+        """A short hash of what a recorded demo's views depend on: home pose, TCP, camera, gripper, workspace.
+
+        A bank records it; a bank recorded under another setup (say, an earlier home pose) would otherwise be
+        used silently, with every demo seen from where the robot no longer starts.
+        """
+        c = self.camera
+        parts = [self.home, self.T_flange_tcp, c.T_tcp_cam, [c.width, c.height, c.vertical_fov_deg],
+                 self.object_center, self.target_center]
+        text = ";".join(",".join(f"{v:.6g}" for v in np.ravel(p)) for p in parts) + ";" + self.gripper.name
+        return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
 def _read_yaml(path: Path) -> dict:

@@ -107,3 +107,19 @@ def test_push_moves_the_target_shape_on_the_table(sim_env):
 def test_bad_fault_specs_are_rejected(text):
     with pytest.raises(CompservoError, match="bad fault"):
         parse_fault(text)
+
+
+def test_a_bank_recorded_under_another_robot_setup_is_refused(small_bank, tmp_path):
+    import shutil
+
+    from executive.episode import open_bank
+    from robots.config import load_robot_spec
+    from skills.memory import Bank
+    info = Bank.open(small_bank).info()
+    assert info["robot_setup"] == {"iiwa": load_robot_spec("iiwa").view_fingerprint()}   # recorded with the bank
+    assert len(open_bank(small_bank, "shape_sort", "iiwa")) == 3
+    stale = tmp_path / "stale"
+    shutil.copytree(small_bank, stale)
+    Bank.open(stale).write_info(robot_setup={"iiwa": "0123456789ab"})   # as if the home pose had moved since
+    with pytest.raises(CompservoError, match="recorded with another iiwa setup .* record it again"):
+        open_bank(stale, "shape_sort", "iiwa")
