@@ -249,13 +249,14 @@ def plot_points(points: list[dict], path: Path, title: str = "", x: str | None =
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    x = x or ("demos" if len({p.get("demos") for p in points}) > 1 else None)
+    series: dict[str, list[dict]] = {}
+    for p in points:
+        name = ", ".join(f"{k}={v}" for k, v in p.items()
+                         if k in ("tree", "partition", "similarity", "robot", "faults") and v not in (None, ""))
+        series.setdefault(name, []).append(p)
+    # Lines over the number of demos only for grid points (named by tree, partition, ...), else bars per point.
+    x = x or ("demos" if len({p.get("demos") for p in points}) > 1 and "" not in series else None)
     if x is not None:
-        series: dict[str, list[dict]] = {}
-        for p in points:
-            name = ", ".join(f"{k}={v}" for k, v in p.items()
-                             if k in ("tree", "partition", "similarity", "robot", "faults") and v not in (None, ""))
-            series.setdefault(name, []).append(p)
         for name, ps in series.items():
             ps = sorted(ps, key=lambda p: p[x])
             ax.plot([p[x] for p in ps], [p["success_rate"] for p in ps], marker="o", label=name)

@@ -365,7 +365,41 @@ def results_tables() -> str:
             cell = {p["tree"]: _pct(p["success_rate"]) for p in fa["points"] if p["faults"] == fault}
             out.append(f"| `{fault}` | {cell.get('shape_sort', '–')} | {cell.get('shape_sort_no_replan', '–')} |")
         out.append("")
+    out += _breakdown()
     return "\n".join(out)
+
+
+def _point_name(preset: str, p: dict) -> str:
+    if preset == "e2":
+        return f"{p['condition']}, target {p['target']}"
+    if preset == "e3":
+        return p["label"].split("|", 1)[1]
+    name = f"{p['tree']} {p['robot']} " + ("" if p["tree"] == "flowcontrol" else f"{p['partition']}-P {p['similarity']} ")
+    name += f"{p['demos']} demos"
+    if p.get("servo"):
+        name += " ±30° servo" if p["servo"] == "any_yaw_prior=False" else f" servo {p['servo']}"
+    return name + (f" `{p['faults']}`" if p.get("faults") else "")
+
+
+def _breakdown() -> list[str]:
+    """Every point of every preset: its stage rates and why its episodes failed (sim truth, for evaluation)."""
+    out = ["## Every point: stages and failure reasons", "",
+           "Stage rates from simulator truth (evaluation only, `executive/episode.py: StageTracker`): *position* "
+           "the open gripper reached the target shape (1 cm in xy, ≤ 3 cm above it), *grasp* the shape was lifted, "
+           "*orientation* while held it was over its hole within 5 mm / 5° (shape sort) or over the red surface "
+           "(pick and place), *success* the task's check at the end. Failure reasons are the top-most failed "
+           "node's message, numbers replaced by N.", "",
+           "| preset | point | episodes | position | grasp | orientation | success | failures |",
+           "|---|---|---|---|---|---|---|---|"]
+    for name in ("e1", "e2", "e3", "faults"):
+        data = _load(name)
+        for p in (data or {}).get("points", []):
+            why = "; ".join(f"{k} ×{v}" for k, v in p.get("failure_reasons", {}).items()) or "–"
+            point = _point_name(name, p)
+            out.append(f"| {name} | {point} | {p['episodes']} | {_pct(p['position_rate'])} | "
+                       f"{_pct(p['grasp_rate'])} | {_pct(p['orientation_rate'])} | {_pct(p['success_rate'])} | "
+                       f"{why} |")
+    return out + [""]
 
 
 def write_results_md(path: Path | None = None) -> Path:
