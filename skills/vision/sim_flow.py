@@ -53,7 +53,7 @@ from skills.vision.similarity import Frame, check_inputs
 
 _CROP_MARGIN = 48   # pixels around the candidate's mask: flow is only needed there
 _PRIOR_CROP_MARGIN = 32   # after a prior only a small residual is left: a smaller window for DIS
-_MEMO_SIZE = 4096   # demo-side feature sets kept for the prior
+_MEMO_SIZE = 512    # demo sides kept (≤ ~0.6 MB each for a 30k-pixel mask): a 20-demo bank needs < 100
 MAGNITUDES = ("split", "mean")
 
 
@@ -118,7 +118,7 @@ class FlowSimilarity:
         k = key.hexdigest()
         side = self._memo.get(k)
         if side is None:
-            ys, xs = np.nonzero(mask)
+            ys, xs = (a.astype(np.int32) for a in np.nonzero(mask))
             grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
             crop = lambda b: np.ascontiguousarray(grey[b[0]:b[1], b[2]:b[3]])  # noqa: E731
             window, prior_window = mask_window(mask, _CROP_MARGIN), mask_window(mask, _PRIOR_CROP_MARGIN)
