@@ -46,18 +46,26 @@ class FollowPlan(PortsMixin, py_trees.decorators.Decorator):
 
 
 class ReplanAfterPart(FollowPlan):
-    """FollowPlan that replans the remaining skills after every part and retries failed parts `retries` times."""
+    """FollowPlan that replans the remaining skills after every part and retries failed parts `retries` times.
+
+    With `restart_from_home`, a part that still fails after its retries while the gripper is open (nothing held)
+    sends the robot home and the whole task is planned again from the home view, once per episode. Retries start
+    where the failed part did; when the object has left that view (pushed away, say), no part can align there.
+    """
 
     def __init__(self, name: str, child: py_trees.behaviour.Behaviour, context: SkillContext, retries: int = 2,
-                 **kwargs):
+                 restart_from_home: bool = False, **kwargs):
         super().__init__(name=name, child=child, context=context, **kwargs)
         if retries < 0:
             raise CompservoError(f"ReplanAfterPart '{name}': retries must be >= 0, got {retries}")
         self.retries = int(retries)
+        self.restart_from_home = bool(restart_from_home)
         self.retried = 0
+        self.restarted = False
 
     def initialise(self) -> None:
         self.retried = 0
+        self.restarted = False
 
     def _replan(self, progress: PlanProgress, why: str) -> Status:
         t0 = time.perf_counter()
@@ -78,11 +86,26 @@ class ReplanAfterPart(FollowPlan):
 
     def after_failure(self, progress: PlanProgress) -> Status:
         if self.retried >= self.retries:
+            if self.restart_from_home and not self.restarted and self._holding_nothing():
+                return self._restart(progress)
             self.feedback_message = (f"part failed after {self.retried} retries: {self.decorated.feedback_message}")
             return Status.FAILURE
         self.retried += 1
         failed = progress.plan.nodes[progress.layer - progress.start_layer].key
         return self._replan(progress, f"part {failed} failed (retry {self.retried} of {self.retries})")
+
+
+    def _holding_nothing(self) -> bool:
+        robot = self.ctx.robot
+        return robot.gripper_opening() > 0.9 * robot.spec.gripper.max_opening
+
+    def _restart(self, progress: PlanProgress) -> Status:
+        failed = progress.plan.nodes[progress.layer - progress.start_layer].key
+        self.restarted, self.retried = True, 0
+        self.ctx.robot.go_home()
+        self.ctx.record("home", node=self.name)
+        progress.layer, progress.completed = 0, []
+        return self._replan(progress, f"part {failed} failed after {self.retries} retries: restarting from home")
 
 
 class TickBudget(PortsMixin, py_trees.decorators.Decorator):

@@ -169,15 +169,19 @@ def preset_e3(episodes: int = 40) -> list[EpisodeSpec]:
 
 
 PUSH = "push@6:0.03,-0.03,20"       # 3 cm + 3 cm and 20° during the grasp part (after locate, ~tick 5)
+# 6 cm + 6 cm and 30°: the shape leaves the close-up view, so the servo cannot absorb the push within the part.
+# Chosen on development seeds (9000+, 12 episodes) after the small push gave 100 % with and without replanning:
+# 92 % with ReplanAfterPart (restart from home) against 75 % planning once.
+PUSH_FAR = "push@6:0.06,-0.06,30"
 DROP = "drop:0.3"
 
 
 def preset_faults(episodes: int = 40) -> list[EpisodeSpec]:
-    """Shape sort (iiwa, 10 demos, 3-P) with the shape pushed mid-episode / 30% dropped frames, with and without
-    ReplanAfterPart (trees/shape_sort.xml vs trees/shape_sort_no_replan.xml)."""
+    """Shape sort (iiwa, 10 demos, 3-P) with the shape pushed mid-episode (near and far) and with 30% dropped
+    frames, with and without ReplanAfterPart (trees/shape_sort.xml vs trees/shape_sort_no_replan.xml)."""
     bank = eval_bank("shape_sort_iiwa", "shape_sort", "iiwa", 20, EVAL_BANK_SEED)
     specs = []
-    for fault in (PUSH, DROP):
+    for fault in (PUSH, PUSH_FAR, DROP):
         specs += grid(["shape_sort", "shape_sort_no_replan"], "shape_sort", "iiwa", bank, [3], [10], ["fs"],
                       episodes, faults=(fault,), prefix="faults|")
     return specs

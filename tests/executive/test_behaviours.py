@@ -91,6 +91,34 @@ def test_replan_after_part_retries_without_the_failed_part_then_fails(skill_cont
     assert first in progress.failed and retry["parts"][0]["demo_id"] + "/0" != first
 
 
+def test_replan_after_part_restarts_from_home_once_when_a_part_fails_empty_handed(skill_context, sim_env):
+    progress = plan_for(skill_context, partition=3)
+    servo = prepare_node(ServoPart, skill_context, plan=progress)
+    node = prepare_node(ReplanAfterPart, skill_context, child=servo, plan=progress, retries=0,
+                        restart_from_home=True)
+    for tick in range(60):                       # the locate part succeeds; the robot is above the shape
+        skill_context.tick = tick
+        node.tick_once()
+        if progress.layer == 1:
+            break
+    assert progress.layer == 1
+    # From here every part fails at its first servo keyframe (impossible threshold, one iteration).
+    skill_context.tracking = TrackingConfig(threshold=1e-9, budget=1, grow_after=100)
+    restarted_at = None
+    for tick in range(60, 120):
+        skill_context.tick = tick
+        node.tick_once()
+        if restarted_at is None and any("restarting from home" in e.get("why", "") for e in skill_context.events):
+            restarted_at = tick
+            assert progress.layer == 0 and progress.completed == [] and progress.start_layer == 0
+            assert np.allclose(sim_env.robot.joint_state()[0], sim_env.robot.spec.home, atol=1e-2)
+        if node.status is Status.FAILURE:
+            break
+    assert restarted_at is not None and node.status is Status.FAILURE     # once only: the next failure ends it
+    assert "after 0 retries" in node.feedback_message
+    assert [e["event"] for e in skill_context.events].count("home") == 1
+
+
 def test_tick_budget_fails_at_its_count_and_stops_the_child():
     child = py_trees.behaviours.Running(name="forever")
     node = prepare_node(TickBudget, child=child, ticks=3)
