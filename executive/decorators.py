@@ -94,7 +94,6 @@ class ReplanAfterPart(FollowPlan):
         failed = progress.plan.nodes[progress.layer - progress.start_layer].key
         return self._replan(progress, f"part {failed} failed (retry {self.retried} of {self.retries})")
 
-
     def _holding_nothing(self) -> bool:
         robot = self.ctx.robot
         return robot.gripper_opening() > 0.9 * robot.spec.gripper.max_opening
