@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import multiprocessing
 import os
 import sys
+import traceback
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -22,6 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from robots.errors import CompservoError
+
+log = logging.getLogger(__name__)
 
 EXECUTORS = ("local", "ray")
 STAGES = ("position", "grasp", "orientation", "success")
@@ -70,6 +74,19 @@ def run_spec(spec: EpisodeSpec) -> dict:
             "chosen": [[f"{p['demo_id']}/{p['part']}" for p in e["parts"]] for e in r["plans"]][:1]}
 
 
+def attempt_spec(spec: EpisodeSpec) -> dict:
+    """run_spec, with an exception turned into an error row (not recorded: a rerun tries the episode again).
+
+    One episode that raises must not cost a sweep its other results: the executors would otherwise stop at the
+    first exception, and a process pool would still wait for every queued episode before giving up.
+    """
+    try:
+        return run_spec(spec)
+    except Exception as e:          # noqa: BLE001 - reported with its traceback at the end of the sweep
+        return {"key": spec.key, "label": spec.label, "error": f"{type(e).__name__}: {e}",
+                "traceback": traceback.format_exc()}
+
+
 # --- executors ------------------------------------------------------------------------------------------------------
 def _worker_init() -> None:
     # One thread per worker: the workers are the parallelism.
@@ -84,11 +101,11 @@ def local_results(specs: list[EpisodeSpec], workers: int) -> Iterator[dict]:
     if workers <= 1:
         _worker_init()
         for s in specs:
-            yield run_spec(s)
+            yield attempt_spec(s)
         return
     ctx = multiprocessing.get_context("spawn")     # fresh interpreters: no inherited PyBullet or thread state
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init) as pool:
-        futures = [pool.submit(run_spec, s) for s in specs]
+        futures = [pool.submit(attempt_spec, s) for s in specs]
         for f in as_completed(futures):
             yield f.result()
 
@@ -115,7 +132,7 @@ def ray_results(specs: list[EpisodeSpec], address: str | None) -> Iterator[dict]
 
 def _ray_run(spec: EpisodeSpec) -> dict:
     _worker_init()
-    return run_spec(spec)
+    return attempt_spec(spec)
 
 
 # --- the sweep --------------------------------------------------------------------------------------------------------
@@ -154,15 +171,24 @@ def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local"
     if path.exists() and path.stat().st_size and not path.read_bytes().endswith(b"\n"):
         with open(path, "a") as f:
             f.write("\n")        # close a line an interruption cut short, so the next row starts clean
+    errors = []
     with open(path, "a") as f:
         for row in results:
+            bar.update(1)
+            if "error" in row:
+                errors.append(row)
+                log.error("episode %s raised %s", row["key"], row["traceback"])
+                continue
             f.write(json.dumps(row) + "\n")
             f.flush()
             os.fsync(f.fileno())
             done[row["key"]] = row
-            bar.update(1)
             bar.set_postfix_str(_running_rates(done.values()), refresh=False)
     bar.close()
+    if errors:
+        raise CompservoError(f"{len(errors)} of {len(todo)} episodes raised an error and were not recorded (the "
+                             f"others were; a rerun retries these); the first, {errors[0]['key']}: "
+                             f"{errors[0]['error']}")
     return [done[k] for k in keys]
 
 

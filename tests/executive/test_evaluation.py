@@ -105,3 +105,15 @@ def test_summary_csv_has_the_union_of_the_points_parameters(tmp_path):
     lines = (tmp_path / "summary.csv").read_text().splitlines()
     assert lines[0] == "label,demos,success_rate,servo,failure_reasons"
     assert lines[1].startswith("a,5,1.0,,") and "any_yaw_prior=False" in lines[2]
+
+
+def test_an_episode_that_raises_costs_the_sweep_nothing_else(small_bank, tmp_path):
+    from dataclasses import replace
+
+    from robots.errors import CompservoError
+    good = _specs(small_bank, episodes=1)[:2]
+    bad = replace(good[0], faults=("bogus",), label="broken")                 # fails inside the worker
+    with pytest.raises(CompservoError, match=r"1 of 3 episodes raised an error and were not recorded .* broken\|seed"):
+        run_sweep([good[0], bad, good[1]], tmp_path, workers=2, progress=False)
+    assert sorted(r["key"] for r in read_results(tmp_path)) == sorted(s.key for s in good)   # both kept
+    assert run_sweep(good, tmp_path, workers=2, progress=False)[0]["key"] == good[0].key      # nothing redone
