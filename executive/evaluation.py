@@ -10,6 +10,7 @@ Outputs: OUT/summary.json, OUT/summary.csv (one row per point) and OUT/success.p
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import logging
 import multiprocessing
@@ -55,6 +56,12 @@ class EpisodeSpec:
         return f"{self.label}|seed={self.seed}"
 
 
+def tree_digest(tree: str | Path) -> str:
+    """A short hash of a tree file's content: a resumed sweep reruns episodes whose tree has changed since."""
+    from executive.trees import resolve_tree_path
+    return hashlib.sha1(resolve_tree_path(tree).read_bytes()).hexdigest()[:12]
+
+
 def run_spec(spec: EpisodeSpec) -> dict:
     """One episode of a sweep; a compact row (the full episode result minus plans and events)."""
     from executive.episode import EpisodeConfig, load_goal_for_robot, run_episode
@@ -66,7 +73,8 @@ def run_spec(spec: EpisodeSpec) -> dict:
                                   demo_limit=spec.demos, goal=goal, seed=spec.seed, inputs=inputs,
                                   faults=[parse_fault(f) for f in spec.faults], max_ticks=spec.max_ticks,
                                   scene=scene, alignment=dict(spec.alignment)))
-    return {"key": spec.key, "label": spec.label, "seed": spec.seed, **dict(spec.params),
+    return {"key": spec.key, "label": spec.label, "seed": spec.seed, "tree_sha": tree_digest(spec.tree),
+            **dict(spec.params),
             "success": r["success"], "stages": r["stages"], "ticks": r["ticks"], "sim_seconds": r["sim_seconds"],
             "wall_seconds": r["wall_seconds"], "failure_reason": r["failure_reason"],
             "replans": sum(p["why"] != "initial" for p in r["plans"]),
@@ -159,8 +167,11 @@ def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local"
         raise CompservoError("the sweep has two episodes with the same label and seed")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    wanted = set(keys)
-    done = {r["key"]: r for r in read_results(out) if r.get("key") in wanted}
+    # A row counts as done when its tree file is unchanged (rows from before trees were hashed are trusted).
+    digests = {t: tree_digest(t) for t in {s.tree for s in specs}}
+    wanted = {s.key: digests[s.tree] for s in specs}
+    done = {r["key"]: r for r in read_results(out)
+            if r.get("key") in wanted and r.get("tree_sha", wanted[r["key"]]) == wanted[r["key"]]}
     todo = [s for s in specs if s.key not in done]
     prebuild_graphs(todo)
     from tqdm import tqdm
@@ -240,8 +251,8 @@ def summarise(rows: list[dict]) -> list[dict]:
     return out
 
 
-_ROW_FIELDS = {"key", "label", "seed", "success", "stages", "ticks", "sim_seconds", "wall_seconds", "failure_reason",
-               "replans", "failed_parts", "chosen"}
+_ROW_FIELDS = {"key", "label", "seed", "tree_sha", "success", "stages", "ticks", "sim_seconds", "wall_seconds",
+               "failure_reason", "replans", "failed_parts", "chosen"}
 
 
 def _reason_kind(reason: str) -> str:

@@ -117,3 +117,18 @@ def test_an_episode_that_raises_costs_the_sweep_nothing_else(small_bank, tmp_pat
         run_sweep([good[0], bad, good[1]], tmp_path, workers=2, progress=False)
     assert sorted(r["key"] for r in read_results(tmp_path)) == sorted(s.key for s in good)   # both kept
     assert run_sweep(good, tmp_path, workers=2, progress=False)[0]["key"] == good[0].key      # nothing redone
+
+
+def test_a_resumed_sweep_reruns_the_episodes_of_a_changed_tree(small_bank, tmp_path):
+    from dataclasses import replace
+
+    from executive.trees import resolve_tree_path
+    tree = tmp_path / "mine.xml"
+    tree.write_text(resolve_tree_path("flowcontrol").read_text())
+    specs = [replace(s, tree=str(tree)) for s in _specs(small_bank, episodes=1) if s.tree == "flowcontrol"]
+    first = run_sweep(specs, tmp_path / "out", workers=1, progress=False)
+    assert run_sweep(specs, tmp_path / "out", workers=1, progress=False) == first          # unchanged: not redone
+    tree.write_text(tree.read_text().replace('ticks="400"', 'ticks="401"'))              # an edited tree
+    again = run_sweep(specs, tmp_path / "out", workers=1, progress=False)
+    assert again[0]["tree_sha"] != first[0]["tree_sha"]
+    assert len(read_results(tmp_path / "out")) == 2 * len(specs)                           # redone and appended
