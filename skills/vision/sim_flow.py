@@ -14,8 +14,10 @@ Two departures from the paper, both measured on the shape-sort home view (camera
   256×256 returns ~0 flow for a shape moved a few cm or turned tens of degrees, and FS then degenerated to a
   masked template difference that ranked yaw no better than chance). Masked SIFT of the demo against the whole
   query gives the object's in-plane similarity S (`ObjectFeatureMotion`, computed once per query; demo-side
-  features memoised); DIS computes the residual in the query warped back by S and the two are composed. Without
-  a prior (too few agreeing features) the flow starts from zero, as before. `prior=False` is the old behaviour.
+  features memoised); DIS computes the residual in the query warped back by S and the two are composed. A prior
+  is kept only if it matches the query photometrically better than no motion (a wrong fit on the pick-and-place
+  surface otherwise threw goal scores to 0). Without a prior (too few agreeing features, or rejected) the flow
+  starts from zero, as before. `prior=False` is the old behaviour.
 * `magnitude="split"` (default) measures the flow as |ū| + mean ‖u − ū‖: how far the object moved plus how far
   its pixels moved about that. The paper's mean ‖u‖ (`magnitude="mean"`) is the same for a pure shift or a pure
   turn, but when both occur the turn's zero-mean field adds only to second order (mean ‖t + v‖ ≈ |t| for
@@ -132,13 +134,25 @@ class FlowSimilarity:
 
     def priors(self, query: Frame, candidates: Sequence[Frame], masks: Sequence[np.ndarray]) -> list:
         """Per candidate, the similarity S (query ≈ S · demo) that starts its flow, or None (flow from zero)."""
-        return self._priors(cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY),
+        return self._priors(cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY), _smooth(query.rgb).astype(np.float32),
                             [self._demo_side(c, m) for c, m in zip(candidates, masks)])
 
-    def _priors(self, query_grey: np.ndarray, sides: list[_DemoSide]) -> list:
+    def _priors(self, query_grey: np.ndarray, query_px: np.ndarray, sides: list[_DemoSide]) -> list:
         if self._prior is None or not sides:
             return [None] * len(sides)
-        return self._prior.estimate_many([s.features for s in sides], self._prior.describe(query_grey))
+        fits = self._prior.estimate_many([s.features for s in sides], self._prior.describe(query_grey))
+        return [S if S is not None and self._explains(S, d, query_px) else None for S, d in zip(fits, sides)]
+
+    @staticmethod
+    def _explains(S: np.ndarray, d: _DemoSide, query_px: np.ndarray) -> bool:
+        """Whether the prior matches the query better than no motion at all. A wrong fit (features matched on
+        repeated structure) would otherwise throw the flow, and the score, far off; ~500 evenly spread mask
+        pixels are plenty to tell."""
+        sub = slice(None, None, max(1, d.xs.size // 512))
+        sx, sy, spx = d.xs[sub], d.ys[sub], d.pixels[sub]
+        moved = S[:, :2] @ np.stack([sx, sy]) + S[:, 2:]
+        return bool(_photometric(query_px, moved[0] - sx, moved[1] - sy, sx, sy, spx).mean()
+                    < _photometric(query_px, 0.0, 0.0, sx, sy, spx).mean())
 
     def terms(self, query: Frame, candidates: Sequence[Frame], masks: Sequence[np.ndarray]) -> dict[str, np.ndarray]:
         """Per candidate: photometric error `d_rp` (grey levels), the paper's mean flow magnitude `d_mf`, and
@@ -148,18 +162,8 @@ class FlowSimilarity:
         query_grey = cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY)
         query_px = _smooth(query.rgb).astype(np.float32)
         idx, fu, fv = [], [], []
-        for i, (d, S) in enumerate(zip(sides, self._priors(query_grey, sides))):
+        for i, (d, S) in enumerate(zip(sides, self._priors(query_grey, query_px, sides))):
             my, mx = d.ys, d.xs
-            if S is not None:
-                # A prior must explain the query better than no motion at all: a wrong fit (features matched on
-                # repeated structure) would otherwise throw the flow, and the score, far off.
-                # ~500 evenly spread mask pixels are plenty for the comparison.
-                sub = slice(None, None, max(1, mx.size // 512))
-                sx, sy, spx = mx[sub], my[sub], d.pixels[sub]
-                moved = S[:, :2] @ np.stack([sx, sy]) + S[:, 2:]
-                if (_photometric(query_px, moved[0] - sx, moved[1] - sy, sx, sy, spx).mean()
-                        >= _photometric(query_px, 0.0, 0.0, sx, sy, spx).mean()):
-                    S = None
             y0, y1, x0, x1 = d.window if S is None else d.prior_window
             if S is None:
                 demo, target = d.grey, query_grey[y0:y1, x0:x1]
