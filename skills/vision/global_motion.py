@@ -95,10 +95,6 @@ class ObjectFeatureMotion:
         kps, desc = cv2.SIFT_create(nfeatures=1000, contrastThreshold=0.01).detectAndCompute(blurred, m)
         return np.float32([k.pt for k in kps]).reshape(-1, 2), desc
 
-    def estimate(self, demo: tuple[np.ndarray, np.ndarray | None],
-                 live: tuple[np.ndarray, np.ndarray | None]) -> np.ndarray | None:
-        return self.estimate_many([demo], live)[0]
-
     def estimate_many(self, demos: list[tuple[np.ndarray, np.ndarray | None]],
                       live: tuple[np.ndarray, np.ndarray | None]) -> list[np.ndarray | None]:
         """One S (or None) per demo; all demos' descriptors are matched into the live ones in one call."""
