@@ -2,15 +2,14 @@
 
 Covered, under BT.CPP's node IDs and port names: the controls Sequence, ReactiveSequence, SequenceWithMemory,
 Fallback, ReactiveFallback and Parallel; the decorators Inverter, ForceSuccess, ForceFailure, RetryUntilSuccessful,
-Repeat and KeepRunningUntilFailure; the actions AlwaysSuccess and AlwaysFailure. Each node wraps the py_trees
-composite, decorator or behaviour that already behaves that way; only SequenceWithMemory and Parallel's counts are
-written here. A "halt" in BT.CPP is `stop(Status.INVALID)` on a RUNNING node in py_trees.
+Repeat, KeepRunningUntilFailure, Timeout and Delay; the actions AlwaysSuccess, AlwaysFailure and Sleep. Each node
+wraps the py_trees composite, decorator or behaviour that already behaves that way; only SequenceWithMemory,
+Parallel's counts, Delay and Sleep are written here. A "halt" in BT.CPP is `stop(Status.INVALID)` on a RUNNING node in py_trees.
 
-Timeout counts on the robot's clock (`Robot.now()`: simulated time in the simulator), so it needs the episode's
-context. Not covered yet: Delay and Sleep (they need ticks that advance the clock: non-blocking actions), Script,
-SetBlackboard,
-Precondition, Switch and the scripting attributes (_skipIf, _successIf, _onSuccess, ...), which need a script engine,
-and BT.CPP's SKIPPED status, which py_trees does not have.
+Timeout, Delay and Sleep count on the robot's clock (`Robot.now()`: simulated time in the simulator, which the
+executive advances by one control period per tick), so they need the episode's context. Not covered: Script,
+SetBlackboard, Precondition, Switch and the scripting attributes (_skipIf, _successIf, _onSuccess, ...), which
+need a script engine, and BT.CPP's SKIPPED status, which py_trees does not have.
 
 The classes are not put in py_trees' global ports registry (`register=False`): registering "Sequence" or "Parallel"
 there would change how every tree that the executive loads from that registry parses. A loader opts in with
@@ -201,6 +200,64 @@ class Timeout(PortsMixin, py_trees.decorators.Decorator, register=False):
         return status
 
 
+class Delay(PortsMixin, py_trees.decorators.Decorator, register=False):
+    """RUNNING for `delay_msec` milliseconds on the robot's clock without ticking the child, then the child's status
+    (the delay starts again the next time the node starts)."""
+
+    INPUT_PORTS = {"delay_msec": PortInformation(int, description="milliseconds to wait before the child's first tick")}
+    OUTPUT_PORTS: dict = {}
+
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, context, **kwargs):
+        super().__init__(name=name, child=child, **kwargs)
+        self.ctx, self.started, self.delay = context, 0.0, 0.0
+
+    def initialise(self) -> None:
+        msec = self.get_input("delay_msec")
+        if msec < 0:
+            raise CompservoError(f"Delay '{self.name}': delay_msec must be >= 0, got {msec}")
+        self.started, self.delay = self.ctx.robot.now(), msec / 1000.0
+
+    def tick(self):
+        # Decorator.tick ticks the child first; during the delay the child must not be ticked at all.
+        if self.status is not Status.RUNNING:
+            self.initialise()
+        if self.ctx.robot.now() - self.started < self.delay - 1e-9:
+            self.feedback_message = f"delaying {1000 * self.delay:.0f} ms"
+            self.status = Status.RUNNING
+            yield self
+            return
+        yield from self.decorated.tick()
+        new_status = self.update()
+        if new_status is not Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
+
+    def update(self) -> Status:
+        self.feedback_message = self.decorated.feedback_message
+        return self.decorated.status
+
+
+class Sleep(PortsMixin, py_trees.behaviour.Behaviour, register=False):
+    """RUNNING until `msec` milliseconds have passed on the robot's clock since it started, then SUCCESS."""
+
+    INPUT_PORTS = {"msec": PortInformation(int, description="milliseconds to sleep")}
+    OUTPUT_PORTS: dict = {}
+
+    def __init__(self, name: str, context, **kwargs):
+        super().__init__(name=name, **kwargs)
+        self.ctx, self.started, self.duration = context, 0.0, 0.0
+
+    def initialise(self) -> None:
+        msec = self.get_input("msec")
+        if msec < 0:
+            raise CompservoError(f"Sleep '{self.name}': msec must be >= 0, got {msec}")
+        self.started, self.duration = self.ctx.robot.now(), msec / 1000.0
+
+    def update(self) -> Status:
+        return Status.SUCCESS if self.ctx.robot.now() - self.started >= self.duration - 1e-9 else Status.RUNNING
+
+
 class Inverter(PortsMixin, py_trees.decorators.Inverter, register=False):
     """SUCCESS becomes FAILURE and FAILURE becomes SUCCESS; RUNNING passes."""
 
@@ -291,6 +348,6 @@ class AlwaysFailure(PortsMixin, py_trees.behaviours.Failure, register=False):
 
 BTCPP_NODES: tuple[type, ...] = (
     Sequence, ReactiveSequence, SequenceWithMemory, Fallback, ReactiveFallback, Parallel,
-    Inverter, ForceSuccess, ForceFailure, RetryUntilSuccessful, Repeat, KeepRunningUntilFailure, Timeout,
-    AlwaysSuccess, AlwaysFailure,
+    Inverter, ForceSuccess, ForceFailure, RetryUntilSuccessful, Repeat, KeepRunningUntilFailure, Timeout, Delay,
+    AlwaysSuccess, AlwaysFailure, Sleep,
 )

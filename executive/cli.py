@@ -14,6 +14,7 @@ from pathlib import Path
 from robots.errors import CompservoError
 from executive.seeds import EVAL_EPISODE_SEED
 from robots.calibration import DEFAULT_POSES
+from robots.protocol import CONTROL_PERIOD_S, DEFAULT_MAX_TICKS
 from robots.sim.realism import DEFAULT_PROFILE, PROFILES
 
 TASKS = ("shape_sort", "pick_and_place")
@@ -737,8 +738,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--combiner", default=None, choices=("product", "inverted_sum"),
                    help="path cost (default: the tree's combiner input)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                   help="inject a fault (repeatable): push@TICK:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]")
-    p.add_argument("--max-ticks", type=int, default=600, help="episode tick budget (default: 600)")
+                   help="inject a fault (repeatable): push@SECONDS:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]")
+    p.add_argument("--max-ticks", type=int, default=DEFAULT_MAX_TICKS,
+                   help=f"episode tick budget at the {1 / CONTROL_PERIOD_S:g} Hz control rate (default: {DEFAULT_MAX_TICKS})")
     p.add_argument("--video", default=None, metavar="OUT.mp4",
                    help="write the episode as a video: wrist view beside a third-person view, one frame per tick")
     p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
@@ -774,7 +776,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=EVAL_EPISODE_SEED,
                    help=f"first episode seed (default: {EVAL_EPISODE_SEED}, the evaluation seeds)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                   help="inject a fault in every episode (repeatable): push@TICK:DX,DY[,DYAW_DEG] | drop:P | holes:P[,R]")
+                   help="inject a fault in every episode (repeatable): push@SECONDS:DX,DY[,DYAW_DEG] | drop:P | holes:P[,R]")
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default: 2)")
     p.add_argument("--videos", type=int, default=0, metavar="K",
                    help="film the episodes and keep OUT/videos/POINT/seed_S.mp4 for the first K failures per point")

@@ -1,10 +1,9 @@
-"""Decorators of the executive: follow a plan part by part, replan after each part, and a tick budget.
+"""Decorators of the executive: follow a plan part by part, and replan after each part.
 
 `FollowPlan` re-runs its child (a `ServoPart`) for each part of the plan, without replanning: the FlowControl
 and 1-P selection baselines. `ReplanAfterPart` is the paper's recovery from accumulated error: after each part it
 plans the remaining skills again from the latest observation, and after a failed part it replans excluding that
-part and retries, up to `retries` times. `TickBudget` fails its child after a number of ticks (py_trees' Timeout
-counts wall-clock seconds; the simulator and tests need ticks).
+part and retries, up to `retries` times. A time budget is BehaviorTree.CPP's `Timeout` (executive/btcpp_nodes.py).
 """
 
 import time
@@ -21,8 +20,6 @@ from skills.behaviours import PORTS, PlanProgress, SkillContext, make_plan, plan
 RETRIES = PortInformation(int, description="replans of a failed part without it, before giving up", default_value=2)
 RESTART = PortInformation(bool, description="after the last retry, with nothing held: go home and plan the whole "
                                             "task again (once per episode)", default_value=False)
-TICKS = PortInformation(int, description="ticks before the running child is stopped and this node fails",
-                        default_value=100)
 
 
 class FollowPlan(PortsMixin, py_trees.decorators.Decorator):
@@ -68,6 +65,7 @@ class ReplanAfterPart(FollowPlan):
         self.retries, self.restart_from_home = 0, False
         self.retried = 0
         self.restarted = False
+        self.homing = ""              # the failed part's key while going home to restart
 
     def initialise(self) -> None:
         self.retries, self.restart_from_home = self.get_input("retries"), self.get_input("restart_from_home")
@@ -75,6 +73,7 @@ class ReplanAfterPart(FollowPlan):
             raise CompservoError(f"ReplanAfterPart '{self.name}': retries must be >= 0, got {self.retries}")
         self.retried = 0
         self.restarted = False
+        self.homing = ""
 
     def _replan(self, progress: PlanProgress, why: str) -> Status:
         t0 = time.perf_counter()
@@ -108,41 +107,35 @@ class ReplanAfterPart(FollowPlan):
         return robot.gripper_opening() > 0.9 * robot.max_gripper_opening
 
     def _restart(self, progress: PlanProgress) -> Status:
-        failed = progress.plan.nodes[progress.layer - progress.start_layer].key
+        self.homing = progress.plan.nodes[progress.layer - progress.start_layer].key
         self.restarted, self.retried = True, 0
-        self.ctx.robot.go_home()
-        self.ctx.record("home", node=self.name)
-        progress.layer, progress.completed = 0, []
-        return self._replan(progress, f"part {failed} failed after {self.retries} retries: restarting from home")
+        self.ctx.robot.start_home()
+        self.feedback_message = f"part {self.homing} failed after {self.retries} retries: going home"
+        return Status.RUNNING
+
+    def tick(self):
+        if not (self.homing and self.status is Status.RUNNING):
+            yield from super().tick()
+            return
+        # Going home to restart: the child is not ticked until the whole task has been planned again.
+        state = self.ctx.robot.motion_state()
+        if state.done:
+            failed, self.homing = self.homing, ""
+            self.ctx.record("home", node=self.name)
+            progress: PlanProgress = self.get_input("plan")
+            progress.layer, progress.completed = 0, []
+            self.status = self._replan(progress, f"part {failed} failed after {self.retries} retries: "
+                                                 f"restarted from home") if not state.error else Status.FAILURE
+            if state.error:
+                self.feedback_message = f"going home failed: {state.error}"
+            if self.status is not Status.RUNNING:
+                self.stop(self.status)
+        yield self
+
+    def terminate(self, new_status: Status) -> None:
+        if self.homing and new_status is Status.INVALID:       # halted on the way home: stop the arm
+            self.ctx.robot.stop()
+        self.homing = ""
 
 
-class TickBudget(PortsMixin, py_trees.decorators.Decorator):
-    """FAILURE when the child is still RUNNING after `ticks` ticks of this decorator (counted from its start)."""
-
-    INPUT_PORTS = {"ticks": TICKS}
-    OUTPUT_PORTS: dict = {}
-
-    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, **kwargs):
-        super().__init__(name=name, child=child, **kwargs)
-        self.ticks = 0
-        self.count = 0
-
-    def initialise(self) -> None:
-        self.ticks = self.get_input("ticks")
-        if self.ticks < 1:
-            raise CompservoError(f"TickBudget '{self.name}': ticks must be >= 1, got {self.ticks}")
-        self.count = 0
-
-    def update(self) -> Status:
-        self.count += 1
-        status = self.decorated.status
-        if status is Status.RUNNING and self.count >= self.ticks:
-            self.feedback_message = f"tick budget of {self.ticks} spent"
-            return Status.FAILURE           # Decorator.stop() then stops the running child
-        # Pass the child's outcome up with its message, so the episode's failure reason names the real cause.
-        self.feedback_message = (self.decorated.feedback_message if status is not Status.RUNNING
-                                 else f"tick {self.count} of {self.ticks}")
-        return status
-
-
-DECORATORS = (FollowPlan, ReplanAfterPart, TickBudget)
+DECORATORS = (FollowPlan, ReplanAfterPart)

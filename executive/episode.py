@@ -23,6 +23,7 @@ from executive.trees import load_tree, resolve_tree_path, tree_inputs
 from robots.camera import CameraFrame
 from robots.config import load_robot_spec
 from robots.errors import CompservoError
+from robots.protocol import CONTROL_PERIOD_S, DEFAULT_MAX_TICKS
 from robots.sim.assets import get_shape
 from robots.sim.realism import DEFAULT_PROFILE, RealismProfile, load_profile
 from robots.sim.scenes import SURFACE_SIZE, SceneConfig, TaskEnv, make_env, yaw_of
@@ -37,7 +38,6 @@ from skills.vision.similarity import make_similarity
 log = logging.getLogger(__name__)
 
 DEFAULT_BANK_DEMOS = 10
-DEFAULT_MAX_TICKS = 600
 
 
 @dataclass
@@ -255,7 +255,7 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
     video = None
     try:
         env.reset(seed=cfg.seed)
-        pushes = sorted((f for f in cfg.faults if f.kind == "push"), key=lambda f: f.tick)
+        pushes = sorted((f for f in cfg.faults if f.kind == "push"), key=lambda f: f.at)
         robot = FaultyCamera(env.robot, cfg.faults, cfg.seed) if any(f.kind != "push" for f in cfg.faults) \
             else env.robot
         ctx = SkillContext(robot=robot, demos=demos, flow=make_flow("dis"), make_graph=GraphCache(demos, bank_dir, task),
@@ -270,13 +270,16 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
             video = EpisodeVideo(cfg.video, env)
         t_start = time.perf_counter()
         ticks, status, reason = 0, Status.RUNNING, ""
+        t0 = env.robot.now()
         while ticks < cfg.max_ticks:
             ctx.tick = ticks
-            for f in pushes:
-                if f.tick == ticks:
-                    env.push_object(f.values[0], f.values[1], np.deg2rad(f.values[2]) if len(f.values) > 2 else 0.0)
-                    ctx.record("fault", fault=f.spec())
+            while pushes and env.robot.now() - t0 >= pushes[0].at - 1e-9:
+                f = pushes.pop(0)
+                env.push_object(f.values[0], f.values[1], np.deg2rad(f.values[2]) if len(f.values) > 2 else 0.0)
+                ctx.record("fault", fault=f.spec())
             tree.tick()
+            # Ticks are time: the robot's clock (the simulator's physics) runs one control period per tick.
+            env.robot.advance(CONTROL_PERIOD_S)
             ticks += 1
             tracker.update(ticks)
             if video is not None:
@@ -301,7 +304,7 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
             "goal": cfg.goal is not None, "faults": [f.spec() for f in cfg.faults],
             "realism": env.realism.truth(),
             "success": success, "tree_status": status.value, "failure_reason": "" if success else reason,
-            "ticks": ticks, "sim_seconds": round(env.world.time, 4),
+            "ticks": ticks, "sim_seconds": round(env.robot.now() - t0, 4),
             "plans": [_wall_free(e) for e in events if e["event"] in ("plan", "replan")],
             "parts": [e for e in events if e["event"] in ("part_done", "part_failed")],
             "events": [e for e in events if e["event"] not in ("plan", "replan", "part_done", "part_failed")],

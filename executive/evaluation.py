@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from robots.sim.realism import DEFAULT_PROFILE
-
 from robots.errors import CompservoError
+from robots.protocol import DEFAULT_MAX_TICKS
+from robots.sim.realism import DEFAULT_PROFILE
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +51,7 @@ class EpisodeSpec:
     faults: tuple[str, ...] = ()
     goal: str | None = None           # .npz goal frame
     scene: tuple[tuple[str, object], ...] = ()   # extra scene fields, e.g. (("objects", (...)),)
-    max_ticks: int = 600
+    max_ticks: int = DEFAULT_MAX_TICKS
     alignment: tuple[tuple[str, object], ...] = ()   # AlignmentConfig overrides (ablations)
     params: tuple[tuple[str, object], ...] = field(default=())   # what the point varies, for tables and plots
     realism: str = DEFAULT_PROFILE    # the world: a profile name or file (robots/data/realism/)

@@ -208,11 +208,13 @@ def preset_e3(episodes: int = EPISODES, realism: str = DEFAULT_PROFILE) -> list[
                           realism)
 
 
-PUSH = "push@6:0.03,-0.03,20"       # 3 cm + 3 cm and 20° during the grasp part (after locate, ~tick 5)
+# 3 cm + 3 cm and 20° at 4 s: during the grasp part (development seeds 9000-9004 end locate at 1.7-3.9 s and
+# grasp at 8.5-10.8 s).
+PUSH = "push@4:0.03,-0.03,20"
 # 6 cm + 6 cm and 30°: the shape leaves the close-up view, so the servo cannot absorb the push within the part.
 # Chosen on development seeds (9000+, 12 episodes) after the small push gave 100 % with and without replanning:
 # 92 % with ReplanAfterPart (restart from home) against 75 % planning once.
-PUSH_FAR = "push@6:0.06,-0.06,30"
+PUSH_FAR = "push@4:0.06,-0.06,30"
 DROP = "drop:0.3"
 FAULT_ARMS = (("plan once", "shape_sort_no_replan"), ("replan", "shape_sort_no_retry"),
               ("replan + recovery", "shape_sort"))

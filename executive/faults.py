@@ -1,7 +1,8 @@
 """Fault injection for episodes: push the target object, drop camera frames, punch holes into depth.
 
 Faults are given as short strings (the CLI's --fault, the eval sweeps):
-    push@T:DX,DY[,DYAW]   at tick T, move the target object by (DX, DY) metres (and DYAW degrees)
+    push@T:DX,DY[,DYAW]   T seconds into the episode (robot clock), move the target object by (DX, DY) metres (and DYAW
+                          degrees)
     drop:P                each camera frame is lost with probability P (the robot sees the previous one again)
     holes:P[,R]           each frame gets, with probability P, 1-4 depth holes of radius R pixels (default 12)
 Random faults draw from their own generator seeded by the episode seed, so an episode stays reproducible.
@@ -14,29 +15,29 @@ import numpy as np
 from robots.errors import CompservoError
 from robots.protocol import Observation
 
-FAULT_HELP = "push@TICK:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]"
+FAULT_HELP = "push@SECONDS:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]"
 
 
 @dataclass(frozen=True)
 class Fault:
     kind: str                       # "push", "drop" or "holes"
-    tick: int = -1                  # push: the tick before which it happens
+    at: float = -1.0                # push: seconds into the episode; it happens before the first tick from then on
     values: tuple[float, ...] = ()
 
     def spec(self) -> str:
         vals = ",".join(f"{v:g}" for v in self.values)
-        return f"push@{self.tick}:{vals}" if self.kind == "push" else f"{self.kind}:{vals}"
+        return f"push@{self.at:g}:{vals}" if self.kind == "push" else f"{self.kind}:{vals}"
 
 
 def parse_fault(text: str) -> Fault:
     t = text.strip()
     try:
         if t.startswith("push@"):
-            tick, rest = t[5:].split(":", 1)
+            at, rest = t[5:].split(":", 1)
             vals = tuple(float(v) for v in rest.split(","))
-            if len(vals) not in (2, 3) or int(tick) < 0:
+            if len(vals) not in (2, 3) or not float(at) >= 0:
                 raise ValueError
-            return Fault("push", int(tick), vals)
+            return Fault("push", float(at), vals)
         kind, rest = t.split(":", 1)
         vals = tuple(float(v) for v in rest.split(","))
         if kind == "drop" and len(vals) == 1 and 0 <= vals[0] <= 1:

@@ -26,6 +26,7 @@ from py_trees.common import Status
 from executive.episode import GraphCache, open_bank
 from executive.recording import profile_tag, record_bank
 from robots.paths import home_dir
+from robots.protocol import CONTROL_PERIOD_S
 from robots.sim.realism import DEFAULT_PROFILE
 from robots.sim.scenes import SceneConfig, TaskEnv, make_env
 from skills.behaviours import PlanProgress, SkillContext, make_plan
@@ -95,10 +96,20 @@ def prepare_node(cls, ctx: SkillContext | None = None, child=None, namespace: st
     return node
 
 
+def tick(node: py_trees.behaviour.Behaviour, ctx: SkillContext, tick: int) -> Status:
+    """One tick of `node` as tick number `tick`, then one control period of the robot's time (as an episode does)."""
+    ctx.tick = tick
+    node.tick_once()
+    ctx.robot.advance(CONTROL_PERIOD_S)
+    return node.status
+
+
 def tick_until(node: py_trees.behaviour.Behaviour, status: Status, max_ticks: int,
                ctx: SkillContext | None = None) -> int:
     """Tick `node` (a behaviour or a whole tree's root) until it returns `status`; the number of ticks it took.
 
+    With `ctx`, its robot's clock advances one control period after each tick, as in an episode (motions run
+    across ticks); without, time stands still (nodes that do not touch a robot).
     Fails the test (AssertionError with the node's last message) when the node ends in another terminal status or
     is still running after `max_ticks`.
     """
@@ -106,6 +117,8 @@ def tick_until(node: py_trees.behaviour.Behaviour, status: Status, max_ticks: in
         if ctx is not None:
             ctx.tick = tick - 1
         node.tick_once()
+        if ctx is not None:
+            ctx.robot.advance(CONTROL_PERIOD_S)
         if node.status is status:
             return tick
         if node.status in (Status.SUCCESS, Status.FAILURE):

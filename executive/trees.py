@@ -41,7 +41,7 @@ _METADATA_ATTRIBUTES = {"_description", "_uid", "_fullpath", "_autoremap"}
 _SCRIPTING_ATTRIBUTES = {"_skipIf", "_successIf", "_failureIf", "_while", "_onSuccess", "_onFailure", "_onHalted",
                          "_post"}
 _UNSUPPORTED_BTCPP_NODES = {"Script", "ScriptCondition", "SetBlackboard", "UnsetBlackboard", "Precondition",
-                            "Delay", "Sleep", "RunOnce", "Switch2", "Switch3", "Switch4", "Switch5",
+                            "RunOnce", "Switch2", "Switch3", "Switch4", "Switch5",
                             "Switch6", "IfThenElse", "WhileDoElse", "ManualSelector", "LoopInt", "LoopDouble",
                             "LoopString", "LoopBool", "SkipUnlessUpdated", "WaitValueUpdate", "WasEntryUpdated",
                             "EntryUpdated", "TestNode"}

@@ -49,18 +49,21 @@ class Samples:
         return float(self.t[-1]) if len(self.t) else 0.0
 
 
-def _ruckig_samples(start: JointState, target: np.ndarray, limits: Limits, dt: float) -> Samples:
+def _ruckig_samples(start: JointState, target: np.ndarray, limits: Limits, dt: float, brake: bool = False) -> Samples:
+    """Ruckig from `start` to rest at `target`, or (`brake`) to rest wherever the limits let it stop."""
     n = len(target)
     # Round-off velocities (1e-16) on a start at the target make Ruckig throw instead of planning nothing.
     dq0 = np.where(np.abs(start.dq) < 1e-9, 0.0, start.dq)
     ddq0 = np.where(np.abs(start.ddq) < 1e-9, 0.0, start.ddq)
-    if not dq0.any() and not ddq0.any() and np.allclose(start.q, target, rtol=0.0, atol=1e-12):
+    if not dq0.any() and not ddq0.any() and (brake or np.allclose(start.q, target, rtol=0.0, atol=1e-12)):
         z = np.zeros((1, n))
         return Samples(np.array([dt]), np.asarray(target, dtype=float)[None].copy(), z, z.copy())
     otg, inp, traj = ruckig.Ruckig(n, dt), ruckig.InputParameter(n), ruckig.Trajectory(n)
     inp.current_position, inp.current_velocity = start.q.tolist(), dq0.tolist()
     # Ruckig rejects a start acceleration beyond the limit; the commanded state is always within it.
     inp.current_acceleration = np.clip(ddq0, -limits.acceleration, limits.acceleration).tolist()
+    if brake:
+        inp.control_interface = ruckig.ControlInterface.Velocity
     inp.target_position = np.asarray(target, dtype=float).tolist()
     inp.target_velocity, inp.target_acceleration = [0.0] * n, [0.0] * n
     inp.max_velocity, inp.max_acceleration = limits.velocity.tolist(), limits.acceleration.tolist()
@@ -80,6 +83,11 @@ def _ruckig_samples(start: JointState, target: np.ndarray, limits: Limits, dt: f
 def plan_joint_move(start: JointState, target_q: np.ndarray, limits: Limits, dt: float) -> Samples:
     """Time-optimal jerk-limited joint trajectory from `start` to rest at `target_q`, sampled every dt."""
     return _ruckig_samples(start, np.asarray(target_q, dtype=float), limits, dt)
+
+
+def plan_stop(start: JointState, limits: Limits, dt: float) -> Samples:
+    """The quickest jerk-limited braking from `start` (mid-motion) to rest, sampled every dt."""
+    return _ruckig_samples(start, start.q, limits, dt, brake=True)
 
 
 def plan_cartesian_line(start: JointState, T_start: np.ndarray, T_goal: np.ndarray, ik, limits: Limits, dt: float,

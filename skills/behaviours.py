@@ -1,7 +1,9 @@
 """py_trees behaviours over the skills: plan a path through the demonstration graph, servo its parts, gripper, home.
 
-Each behaviour is a thin wrapper and each tick does a bounded amount of work: one plan query, one servo iteration
-(one alignment and one motion), one gripper action or one joint move. Never a whole part.
+Each behaviour is a thin wrapper and each tick does a bounded amount of work and never waits: one plan query, one
+servo iteration (one alignment, starting one motion) or a poll of the running motion. Motions run across ticks
+(the robot's `start_*` / `motion_state()`), the node is RUNNING meanwhile, and a halted node stops the arm in
+`terminate`, so a reactive parent can interrupt it.
 
 Data between nodes travels on typed ports (`py_trees.ports`), so BehaviorTree.CPP XML wires them; the ports every
 tree uses are declared once, in `PORTS` below, and each behaviour registers them for reading (INPUT_PORTS) or
@@ -204,6 +206,11 @@ class ServoPart(PortsMixin, py_trees.behaviour.Behaviour):
         next_label = self.ctx.demos[nxt.demo_id].keyframes[nxt.part.start].mask_label
         return part if end_label == next_label else replace(part, end=part.end - 1)
 
+    def terminate(self, new_status: Status) -> None:
+        if new_status is Status.INVALID and self.servo is not None:     # halted by a parent: stop the arm
+            self.servo.stop()
+            self.ctx.record("halted", node=self.name, part=self.node.key)
+
     def update(self) -> Status:
         if self.servo is None:
             self.feedback_message = "the plan has no part left to servo"
@@ -227,41 +234,67 @@ class ServoPart(PortsMixin, py_trees.behaviour.Behaviour):
         return Status.FAILURE
 
 
-class Gripper(PortsMixin, py_trees.behaviour.Behaviour):
-    """Open or close the gripper (one gripper action per tick); `action` is "open" or "close"."""
-
-    INPUT_PORTS = {"action": PORTS["action"]}
-    OUTPUT_PORTS: dict = {}
-
-    def __init__(self, name: str, context: SkillContext, **kwargs):
-        super().__init__(name=name, **kwargs)
-        self.ctx, self.action = context, "open"
-
-    def initialise(self) -> None:
-        self.action = self.get_input("action")
-        if self.action not in ("open", "close"):
-            raise CompservoError(f"Gripper '{self.name}': action must be 'open' or 'close', got '{self.action}'")
-
-    def update(self) -> Status:
-        (self.ctx.robot.open_gripper if self.action == "open" else self.ctx.robot.close_gripper)()
-        self.ctx.record("gripper", node=self.name, action=self.action)
-        return Status.SUCCESS
-
-
-class MoveHome(PortsMixin, py_trees.behaviour.Behaviour):
-    """Jerk-limited joint move to the robot's home pose (one move per tick)."""
+class RobotMotion(PortsMixin, py_trees.behaviour.Behaviour, register=False):
+    """A motion started in `initialise`, RUNNING while it runs, SUCCESS when it finished (FAILURE with the robot's
+    reason if it ended early), stopped in `terminate` when the node is halted. Subclasses say what to start."""
 
     INPUT_PORTS: dict = {}
     OUTPUT_PORTS: dict = {}
+    event = "motion"
 
     def __init__(self, name: str, context: SkillContext, **kwargs):
         super().__init__(name=name, **kwargs)
         self.ctx = context
 
+    def start(self) -> dict:
+        """Start the motion; the fields of the event recorded when it ends."""
+        raise NotImplementedError
+
+    def initialise(self) -> None:
+        self.fields = self.start()
+
     def update(self) -> Status:
-        self.ctx.robot.go_home()
-        self.ctx.record("home", node=self.name)
+        state = self.ctx.robot.motion_state()
+        if state.moving:
+            return Status.RUNNING
+        if state.error:
+            self.feedback_message = f"{self.event} failed: {state.error}"
+            self.ctx.record(f"{self.event}_failed", node=self.name, reason=state.error, **self.fields)
+            return Status.FAILURE
+        self.ctx.record(self.event, node=self.name, **self.fields)
         return Status.SUCCESS
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status is Status.INVALID and self.ctx.robot.motion_state().moving:
+            self.ctx.robot.stop()
+            self.ctx.record("halted", node=self.name)
+
+
+class Gripper(RobotMotion):
+    """Open or close the gripper; RUNNING until the fingers stop; `action` is "open" or "close"."""
+
+    INPUT_PORTS = {"action": PORTS["action"]}
+    OUTPUT_PORTS: dict = {}
+    event = "gripper"
+
+    def start(self) -> dict:
+        action = self.get_input("action")
+        if action not in ("open", "close"):
+            raise CompservoError(f"Gripper '{self.name}': action must be 'open' or 'close', got '{action}'")
+        self.ctx.robot.start_gripper(close=action == "close")
+        return {"action": action}
+
+
+class MoveHome(RobotMotion):
+    """Jerk-limited joint move to the robot's home pose; RUNNING until the arm is there."""
+
+    INPUT_PORTS: dict = {}
+    OUTPUT_PORTS: dict = {}
+    event = "home"
+
+    def start(self) -> dict:
+        self.ctx.robot.start_home()
+        return {}
 
 
 BEHAVIOURS = (PlanPath, ServoPart, Gripper, MoveHome)

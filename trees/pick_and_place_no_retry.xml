@@ -11,11 +11,11 @@
   <BehaviorTree ID="PickAndPlaceNoRetry">
     <Sequence name="steps">
       <PlanPath name="plan_path" partition="{partition}" similarity="{similarity}" combiner="{combiner}" plan="{plan}"/>
-      <TickBudget name="budget" ticks="400">
+      <Timeout name="budget" msec="200000">
         <ReplanAfterPart name="replan_after_part" retries="0" restart_from_home="false" plan="{plan}">
           <ServoPart name="servo_part" plan="{plan}"/>
         </ReplanAfterPart>
-      </TickBudget>
+      </Timeout>
     </Sequence>
   </BehaviorTree>
   <TreeNodesModel>

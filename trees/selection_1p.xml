@@ -8,11 +8,11 @@
   <BehaviorTree ID="Selection1P">
     <Sequence name="steps">
       <PlanPath name="most_similar_demo" partition="{partition}" similarity="{similarity}" plan="{plan}"/>
-      <TickBudget name="budget" ticks="400">
+      <Timeout name="budget" msec="200000">
         <FollowPlan name="follow_plan" plan="{plan}">
           <ServoPart name="servo_part" plan="{plan}"/>
         </FollowPlan>
-      </TickBudget>
+      </Timeout>
     </Sequence>
   </BehaviorTree>
   <TreeNodesModel>

@@ -8,11 +8,11 @@
   <BehaviorTree ID="ShapeSortNoReplan">
     <Sequence name="steps">
       <PlanPath name="plan_path" partition="{partition}" similarity="{similarity}" combiner="{combiner}" plan="{plan}"/>
-      <TickBudget name="budget" ticks="400">
+      <Timeout name="budget" msec="200000">
         <FollowPlan name="follow_plan" plan="{plan}">
           <ServoPart name="servo_part" plan="{plan}"/>
         </FollowPlan>
-      </TickBudget>
+      </Timeout>
     </Sequence>
   </BehaviorTree>
   <TreeNodesModel>

@@ -1,10 +1,13 @@
 """A simulated arm with its gripper and wrist camera: implements the Robot protocol on PyBullet.
 
-Motions are planned by Pinocchio IK + Ruckig and tracked by PyBullet position motors at the physics rate.
+Motions are planned by Pinocchio IK + Ruckig when they start and sent to PyBullet's position motors one sample
+per physics step while `advance()` lets time pass, so a tree node can start a motion, poll it across ticks and
+stop it (Ruckig brakes from the commanded state).
 """
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
@@ -13,20 +16,20 @@ from robots.camera import CameraFrame
 from robots.config import RobotSpec, load_robot_spec
 from robots.errors import CompservoError
 from robots.kinematics import Kinematics
-from robots.protocol import Observation
+from robots.protocol import BlockingMotion, MotionState, Observation
 from robots.sim.camera import SimRender, WristCamera, projection_from_intrinsics
 from robots.sim.realism import Realism
 from robots.sim.world import SimWorld
-from robots.smoothing import JointState, Limits, Samples, plan_cartesian_line, plan_joint_move
+from robots.smoothing import JointState, Limits, Samples, plan_cartesian_line, plan_joint_move, plan_stop
 from robots.urdf import CAMERA_LINK, FINGER_JOINTS, TCP_LINK, composed_urdf
 
 log = logging.getLogger(__name__)
 
-SETTLE_TICKS = 12          # ticks after a motion so the motors catch up with the final set point
+SETTLE_TICKS = 12          # physics steps after a motion so the motors catch up with the final set point
 GRIPPER_TIMEOUT_S = 1.2
 
 
-class SimRobot:
+class SimRobot(BlockingMotion):
     """The arm as the method sees it; `realism` (the scene's) decides how it renders, lands and lags."""
 
     def __init__(self, world: SimWorld, spec: RobotSpec | str, realism: Realism | None = None):
@@ -35,6 +38,7 @@ class SimRobot:
         self.max_gripper_opening = float(self.spec.gripper.max_opening)
         self.world, self.client = world, world.client
         self.kin = Kinematics(self.spec)
+        self.poll_seconds = world.dt      # blocking motions poll every physics step
         self._last_rgb: np.ndarray | None = None
         self.body = p.loadURDF(str(composed_urdf(self.spec)), basePosition=[0, 0, 0],
                                useFixedBase=True, flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=self.client)
@@ -76,6 +80,8 @@ class SimRobot:
             p.resetJointState(self.body, j, half, 0.0, physicsClientId=self.client)
         self._gripper_target = half
         self.command = JointState.at_rest(q)
+        self._arm: _ArmMotion | None = None
+        self._gripper: _GripperMotion | None = None
         self._hold()
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -133,6 +139,9 @@ class SimRobot:
                                     targetVelocities=dq.tolist(), forces=self.spec.max_effort.tolist(),
                                     positionGains=[0.6] * self.spec.dof, velocityGains=[1.0] * self.spec.dof,
                                     physicsClientId=self.client)
+        self._set_fingers()
+
+    def _set_fingers(self) -> None:
         g = self.spec.gripper
         p.setJointMotorControlArray(self.body, self.finger_joints, p.POSITION_CONTROL,
                                     targetPositions=[self._gripper_target] * 2, forces=[g.finger_force] * 2,
@@ -141,61 +150,124 @@ class SimRobot:
             p.setJointMotorControl2(self.body, j, p.POSITION_CONTROL, targetPosition=self._gripper_target,
                                     force=g.finger_force, maxVelocity=g.finger_speed, physicsClientId=self.client)
 
-    def execute(self, samples: Samples) -> None:
-        # Command latency: the controller keeps the previous set point until the new trajectory arrives.
-        self.world.step(self.realism.latency_ticks(self.world.dt))
-        for q, dq, ddq in zip(samples.q, samples.dq, samples.ddq):
-            self._set_motors(q, dq)
-            self.world.step()
-        self.command = JointState(samples.q[-1].copy(), samples.dq[-1].copy(), samples.ddq[-1].copy())
-        self._hold()
-        self.world.step(SETTLE_TICKS)
-
     def solve_ik(self, T_world_tcp: np.ndarray, q_start: np.ndarray | None = None):
         q0 = self.command.q if q_start is None else q_start
         posture = dict(q_posture=self.spec.home, posture_gain=0.05) if self.spec.dof > 6 else {}
         return self.kin.ik(T_world_tcp, q0, **posture)
 
-    def move_to(self, T_world_tcp: np.ndarray) -> bool:
+    def start_move(self, T_world_tcp: np.ndarray, linear: bool = False) -> bool:
         # The arm lands within its repeatability of the goal; the pose the method reads back is the measured one.
         T_world_tcp = T_world_tcp @ self.realism.landing_error()
-        res = self.solve_ik(T_world_tcp)
-        if not res.success:
-            log.info("move_to: unreachable goal %s (IK error %.2e m)", np.round(T_world_tcp[:3, 3], 3),
-                     res.position_error)
-            return False
-        self.execute(plan_joint_move(self.command, res.q, self.limits, self.world.dt))
+        if linear:
+            if self._arm_moving():
+                log.info("move_linear: a straight line must start at rest")
+                return False
+            try:
+                samples = plan_cartesian_line(JointState.at_rest(self.command.q), self.kin.fk(self.command.q),
+                                              T_world_tcp, lambda T, q: self.kin.ik(T, q, max_iterations=50,
+                                                                                    tol_pos=1e-9, tol_rot=1e-8),
+                                              self.limits, self.world.dt)
+            except CompservoError as e:
+                log.info("move_linear: %s", e)
+                return False
+        else:
+            res = self.solve_ik(T_world_tcp)
+            if not res.success:
+                log.info("move_to: unreachable goal %s (IK error %.2e m)", np.round(T_world_tcp[:3, 3], 3),
+                         res.position_error)
+                return False
+            samples = plan_joint_move(self._commanded(), res.q, self.limits, self.world.dt)
+        self._start_arm(samples, self.realism.latency_ticks(self.world.dt))
         return True
 
-    def move_linear(self, T_world_tcp: np.ndarray) -> bool:
-        T_world_tcp = T_world_tcp @ self.realism.landing_error()
-        try:
-            samples = plan_cartesian_line(JointState.at_rest(self.command.q), self.kin.fk(self.command.q),
-                                          T_world_tcp, lambda T, q: self.kin.ik(T, q, max_iterations=50, tol_pos=1e-9, tol_rot=1e-8),
-                                          self.limits, self.world.dt)
-        except CompservoError as e:
-            log.info("move_linear: %s", e)
-            return False
-        self.execute(samples)
-        return True
+    def start_home(self) -> None:
+        self._start_arm(plan_joint_move(self._commanded(), self.spec.home, self.limits, self.world.dt),
+                        self.realism.latency_ticks(self.world.dt))
 
-    def _run_gripper(self, target_half: float) -> None:
-        self._gripper_target = target_half
-        self._set_motors(self.command.q, np.zeros(self.spec.dof))
-        last = self.gripper_opening()
-        for tick in range(int(GRIPPER_TIMEOUT_S * 240)):
+    def start_gripper(self, close: bool) -> None:
+        self._gripper_target = 0.0 if close else self.spec.gripper.max_opening / 2
+        if self._arm_moving():
+            self._set_fingers()
+        else:
+            self._hold()
+        self._gripper = _GripperMotion(last_opening=self.gripper_opening())
+
+    def motion_state(self) -> MotionState:
+        return MotionState(moving=self._arm_moving() or (self._gripper is not None and not self._gripper.finished))
+
+    def stop(self) -> None:
+        if self._gripper is not None and not self._gripper.finished:
+            self._gripper_target = self.gripper_opening() / 2     # hold the fingers where they are
+            self._set_fingers()
+            self._gripper.finished = True
+        if self._arm_moving():
+            # Brake from the set point being commanded now, at the acceleration limit at once (a controller's stop,
+            # like UR's stopj(a), limits the deceleration, not the jerk); the controller brakes itself: no latency.
+            brake = Limits(self.limits.velocity, self.limits.acceleration, 100 * self.limits.jerk)
+            self._start_arm(plan_stop(self._commanded(), brake, self.world.dt), latency=0)
+
+    def advance(self, seconds: float) -> None:
+        for _ in range(max(1, int(round(seconds / self.world.dt)))):
+            self._control_step()
             self.world.step()
-            if tick % 12 == 11:
-                now = self.gripper_opening()
-                if abs(now - last) < 2e-4:     # fingers stopped: reached the target or closed on an object
-                    break
-                last = now
+            g = self._gripper
+            if g is not None and not g.finished:
+                g.steps += 1
+                if g.steps % 12 == 0 or g.steps >= int(GRIPPER_TIMEOUT_S / self.world.dt):
+                    now = self.gripper_opening()
+                    # Fingers stopped: reached the target or closed on an object.
+                    g.finished = abs(now - g.last_opening) < 2e-4 or g.steps >= int(GRIPPER_TIMEOUT_S / self.world.dt)
+                    g.last_opening = now
 
-    def open_gripper(self) -> None:
-        self._run_gripper(self.spec.gripper.max_opening / 2)
+    # --- the arm's controller, once per physics step ------------------------------------------------------------
+    def _arm_moving(self) -> bool:
+        return self._arm is not None and not self._arm.finished
 
-    def close_gripper(self) -> None:
-        self._run_gripper(0.0)
+    def _commanded(self) -> JointState:
+        """The set point being commanded (mid-motion: the current sample), from which a new motion continues."""
+        m = self._arm
+        if self._arm_moving() and 0 < m.sent <= len(m.samples.q):
+            i = m.sent - 1
+            return JointState(m.samples.q[i].copy(), m.samples.dq[i].copy(), m.samples.ddq[i].copy())
+        return self.command
 
-    def go_home(self) -> None:
-        self.execute(plan_joint_move(self.command, self.spec.home, self.limits, self.world.dt))
+    def _start_arm(self, samples: Samples, latency: int) -> None:
+        if self._arm_moving():
+            self.command = self._commanded()
+        # Command latency: the controller keeps the previous set point until the new trajectory arrives.
+        self._arm = _ArmMotion(samples, latency)
+
+    def _control_step(self) -> None:
+        m = self._arm
+        if m is None or m.finished:
+            return
+        if m.latency > 0:
+            m.latency -= 1
+            return
+        if m.sent < len(m.samples.q):
+            self._set_motors(m.samples.q[m.sent], m.samples.dq[m.sent])
+            m.sent += 1
+            return
+        if m.settled == 0:
+            s = m.samples
+            self.command = JointState(s.q[-1].copy(), s.dq[-1].copy(), s.ddq[-1].copy())
+            self._hold()
+        m.settled += 1
+        m.finished = m.settled >= SETTLE_TICKS   # the motors caught up with the final set point
+
+
+@dataclass
+class _ArmMotion:
+    """A sampled trajectory sent one sample per physics step after `latency` steps, then settling."""
+    samples: Samples
+    latency: int
+    sent: int = 0
+    settled: int = 0
+    finished: bool = False
+
+
+@dataclass
+class _GripperMotion:
+    last_opening: float
+    steps: int = 0
+    finished: bool = False

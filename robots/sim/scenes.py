@@ -346,7 +346,7 @@ class TaskEnv(gym.Env):
         quat = p.getQuaternionFromEuler([0.0, 0.0, yaw_of(T) + dyaw])
         p.resetBasePositionAndOrientation(body, pos.tolist(), quat, physicsClientId=self.world.client)
         p.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.world.client)
-        self.world.step(60)   # let it settle
+        self.robot.advance(60 * self.world.dt)   # let it settle (the arm's running motion goes on meanwhile)
 
     def object_pose(self, name: str | None = None) -> np.ndarray:
         return self.world.body_pose(self.truth.object_ids[name or self.truth.target])

@@ -7,8 +7,9 @@ servo keyframe on a new reference (the sorter after the shape was grasped) it is
 the fixture stands where it stood in the demo, give or take its jitter, whereas a relative transport motion
 from a grasp that was turned by 15° would land 6 cm off over a 25 cm lever. Each keyframe's recorded gripper action runs when it is reached. The threshold
 grows while a keyframe takes long (×`growth` per iteration after `grow_after`, like the paper-era code), and a
-keyframe that exhausts its iteration budget fails the part with a reason. Every step is bounded: `PartServo.step()`
-does one alignment and at most one motion, so a behaviour tree can tick it.
+keyframe that exhausts its iteration budget fails the part with a reason. Every step is bounded and never waits:
+`PartServo.step()` polls the running motion or does one alignment and starts at most one motion, so a behaviour
+tree ticks it at its control rate and can halt it (`stop()`) mid-motion.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robots.errors import CompservoError
-from robots.protocol import Robot
+from robots.protocol import CONTROL_PERIOD_S, Robot
 from skills.memory import Demonstration, Part
 from skills.servoing.alignment import Alignment, AlignmentConfig, DemoView, align, clip_motion
 from skills.vision.flow import FlowBackend
@@ -132,11 +133,36 @@ class PartServo:
         self.done: StepReport | None = None
         self.reference = demo.keyframes[part.start].mask_label   # what the last servoed keyframe was aligned to
         self._views: dict[int, DemoView] = {}                     # per keyframe: its depth prior is computed once
+        self._then = None          # what to do once the running motion has finished (None: no motion running)
 
-    # --- one step -------------------------------------------------------------------------------------------
+    # --- one tick ---------------------------------------------------------------------------------------------
     def step(self) -> StepReport:
+        """One tick: while a motion runs, poll it; else do the next bounded piece of work (an alignment, or
+        arriving at a keyframe) until a motion has been started or the part has an outcome. Never waits."""
         if self.done is not None:
             return self.done
+        if self._then is not None:
+            state = self.robot.motion_state()
+            if state.moving:
+                return self._report(Status.RUNNING)
+            then, self._then = self._then, None
+            if state.error:
+                return self._finish(Status.FAILURE, f"keyframe {self.demo.keyframes[self.k].name}: {state.error}")
+            report = then()
+            if report is not None:
+                return report
+        while True:
+            report = self._next_piece()
+            if report is not None:
+                return report
+
+    def stop(self) -> None:
+        """Halt the running motion (the node was halted); the part cannot be resumed."""
+        if self._then is not None:
+            self.robot.stop()
+            self._then = None
+
+    def _next_piece(self) -> StepReport | None:
         self.steps += 1
         kf = self.demo.keyframes[self.k]
         if not self.entered:
@@ -145,19 +171,24 @@ class PartServo:
             self.fit_failures = 0
             if self.k != self.part.start and (kf.kind == "skip" or self.tcfg.feed_forward):
                 if kf.kind == "servo" and kf.mask_label != self.reference:
-                    ok = self.robot.move_to(self.demo.tcp_poses[kf.frame])
+                    started = self._move(self.demo.tcp_poses[kf.frame], self._arrived)
                 else:
-                    ok = self._dead_reckon(kf.rel_motion, linear=kf.kind == "skip")
-                if not ok:
+                    started = self._dead_reckon(kf.rel_motion, linear=kf.kind == "skip")
+                if started is None:
                     return self._finish(Status.FAILURE, f"keyframe {kf.name}: recorded motion is not reachable")
-            if kf.kind == "servo":
-                self.reference = kf.mask_label
-            if kf.kind == "skip":
-                return self._reached()
-            return self._report(Status.RUNNING)
+                return started
+            return self._arrived()
         return self._servo_iteration()
 
-    def _servo_iteration(self) -> StepReport:
+    def _arrived(self) -> StepReport | None:
+        """At the keyframe's feed-forward pose: a skip keyframe is reached; a servo keyframe is aligned next."""
+        kf = self.demo.keyframes[self.k]
+        if kf.kind == "servo":
+            self.reference = kf.mask_label
+            return None
+        return self._reached()
+
+    def _servo_iteration(self) -> StepReport | None:
         kf = self.demo.keyframes[self.k]
         obs = self.robot.observe()
         if self.k not in self._views:
@@ -175,36 +206,49 @@ class PartServo:
         threshold = self.tcfg.threshold_at(self.iteration)
         if a.loss < threshold:
             if self.tcfg.final_correction:
-                self.robot.move_to(a.T_world_tcp_goal)
+                started = self._move(a.T_world_tcp_goal, lambda: self._reached(loss=a.loss), loss=a.loss)
+                if started is not None:
+                    return started
             return self._reached(loss=a.loss)
         if self.iteration >= self.tcfg.budget:
             return self._finish(Status.FAILURE, f"keyframe {kf.name}: not converged in {self.iteration} iterations "
                                                 f"(loss {a.loss * 1e3:.2f} mm > {threshold * 1e3:.2f} mm)", a.loss)
         goal = clip_motion(obs.T_world_tcp, a.T_world_tcp_goal, self.tcfg.max_step_translation,
                            self.tcfg.max_step_rotation)
-        if not self.robot.move_to(goal):
+        started = self._move(goal, lambda: None, loss=a.loss)
+        if started is None:
             return self._finish(Status.FAILURE, f"keyframe {kf.name}: servo goal is not reachable", a.loss)
-        return self._report(Status.RUNNING, loss=a.loss)
+        return started
 
     # --- helpers --------------------------------------------------------------------------------------------
-    def _dead_reckon(self, rel_motion: np.ndarray, linear: bool) -> bool:
-        goal = self.robot.tcp_pose() @ rel_motion
-        if linear and self.robot.move_linear(goal):
-            return True
-        return self.robot.move_to(goal)
+    def _move(self, T_world_tcp: np.ndarray, then, linear: bool = False, loss: float = float("nan")
+              ) -> StepReport | None:
+        """Start a motion and run `then` once it has finished; None (nothing started) when it is not reachable."""
+        if not self.robot.start_move(T_world_tcp, linear=linear):
+            return None
+        self._then = then
+        return self._report(Status.RUNNING, loss=loss)
 
-    def _reached(self, loss: float = float("nan")) -> StepReport:
+    def _dead_reckon(self, rel_motion: np.ndarray, linear: bool) -> StepReport | None:
+        goal = self.robot.tcp_pose() @ rel_motion
+        started = self._move(goal, self._arrived, linear=True) if linear else None
+        return started if started is not None else self._move(goal, self._arrived)
+
+    def _reached(self, loss: float = float("nan")) -> StepReport | None:
+        """At the keyframe: run its recorded gripper action, then finish the part or go on to the next keyframe."""
         kf = self.demo.keyframes[self.k]
-        if kf.gripper_action == "close":
-            self.robot.close_gripper()
-        elif kf.gripper_action == "open":
-            self.robot.open_gripper()
+        if kf.gripper_action in ("close", "open"):
+            self.robot.start_gripper(close=kf.gripper_action == "close")
+            self._then = lambda: self._next_keyframe(loss)
+            return self._report(Status.RUNNING, loss=loss)
+        return self._next_keyframe(loss)
+
+    def _next_keyframe(self, loss: float) -> StepReport | None:
         if self.k >= self.part.end:
             return self._finish(Status.SUCCESS, "", loss)
-        report = self._report(Status.RUNNING, loss=loss)
         self.k += 1
         self.entered = False
-        return report
+        return None
 
     def _report(self, status: Status, loss: float = float("nan"), reason: str = "") -> StepReport:
         kf = self.demo.keyframes[self.k]
@@ -217,10 +261,11 @@ class PartServo:
         return self.done
 
     # --- plain call -----------------------------------------------------------------------------------------
-    def run(self, max_steps: int = 10_000) -> PartResult:
-        """Servo the whole part without a tree."""
+    def run(self, max_steps: int = 10_000, period_s: float = CONTROL_PERIOD_S) -> PartResult:
+        """Servo the whole part without a tree: step, let `period_s` pass, step again (as a tree's ticks do)."""
         report = self.step()
         while report.status is Status.RUNNING and self.steps < max_steps:
+            self.robot.advance(period_s)
             report = self.step()
         if report.status is Status.RUNNING:
             report = self._finish(Status.FAILURE, f"step limit {max_steps} reached")

@@ -4,9 +4,9 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from executive.decorators import ReplanAfterPart, TickBudget
+from executive.decorators import ReplanAfterPart
 from executive.episode import GraphCache
-from executive.testing import plan_for, prepare_node, tick_until
+from executive.testing import plan_for, prepare_node, tick, tick_until
 from skills.behaviours import Gripper, MoveHome, PlanPath, PlanProgress, ServoPart
 from skills.servoing.tracking import TrackingConfig
 
@@ -41,8 +41,8 @@ def test_random_selection_follows_one_whole_demo(skill_context):
 def test_servo_part_converges_on_the_locate_part(skill_context, sim_env):
     progress = plan_for(skill_context, partition=3)
     node = prepare_node(ServoPart, skill_context, plan=progress)
-    ticks = tick_until(node, Status.SUCCESS, max_ticks=40, ctx=skill_context)
-    assert ticks > 1                       # one bounded servo step per tick, not the whole part at once
+    ticks = tick_until(node, Status.SUCCESS, max_ticks=400, ctx=skill_context)
+    assert ticks > 10                      # motions run across ticks, not the whole part at once
     assert progress.layer == 1 and progress.completed == [progress.plan.nodes[0].key]
     # The live camera now sees the shape where the demo saw it at the part's last keyframe (locate_high).
     node_ = progress.plan.nodes[0]
@@ -58,9 +58,8 @@ def test_replan_after_part_replans_the_remaining_skills_after_success(skill_cont
     progress = plan_for(skill_context, partition=3)
     servo = prepare_node(ServoPart, skill_context, plan=progress)
     node = prepare_node(ReplanAfterPart, skill_context, child=servo, plan=progress, retries=2)
-    for tick in range(60):
-        skill_context.tick = tick
-        node.tick_once()
+    for t in range(600):
+        tick(node, skill_context, t)
         if progress.layer == 1:
             break
     assert node.status is Status.RUNNING
@@ -77,10 +76,8 @@ def test_replan_after_part_retries_without_the_failed_part_then_fails(skill_cont
     first = progress.current.key
     servo = prepare_node(ServoPart, skill_context, plan=progress)
     node = prepare_node(ReplanAfterPart, skill_context, child=servo, plan=progress, retries=1)
-    for tick in range(30):
-        skill_context.tick = tick
-        node.tick_once()
-        if node.status is Status.FAILURE:
+    for t in range(300):
+        if tick(node, skill_context, t) is Status.FAILURE:
             break
     assert node.status is Status.FAILURE
     assert "after 1 retries" in node.feedback_message
@@ -96,20 +93,18 @@ def test_replan_after_part_restarts_from_home_once_when_a_part_fails_empty_hande
     servo = prepare_node(ServoPart, skill_context, plan=progress)
     node = prepare_node(ReplanAfterPart, skill_context, child=servo, plan=progress, retries=0,
                         restart_from_home=True)
-    for tick in range(60):                       # the locate part succeeds; the robot is above the shape
-        skill_context.tick = tick
-        node.tick_once()
+    for t in range(600):                         # the locate part succeeds; the robot is above the shape
+        tick(node, skill_context, t)
         if progress.layer == 1:
             break
     assert progress.layer == 1
     # From here every part fails at its first servo keyframe (impossible threshold, one iteration).
     skill_context.tracking = TrackingConfig(threshold=1e-9, budget=1, grow_after=100)
     restarted_at = None
-    for tick in range(60, 120):
-        skill_context.tick = tick
-        node.tick_once()
-        if restarted_at is None and any("restarting from home" in e.get("why", "") for e in skill_context.events):
-            restarted_at = tick
+    for t in range(600, 1200):
+        tick(node, skill_context, t)
+        if restarted_at is None and any("restarted from home" in e.get("why", "") for e in skill_context.events):
+            restarted_at = t
             assert progress.layer == 0 and progress.completed == [] and progress.start_layer == 0
             assert np.allclose(sim_env.robot.joint_state()[0], sim_env.robot.spec.home, atol=1e-2)
         if node.status is Status.FAILURE:
@@ -119,29 +114,18 @@ def test_replan_after_part_restarts_from_home_once_when_a_part_fails_empty_hande
     assert [e["event"] for e in skill_context.events].count("home") == 1
 
 
-def test_tick_budget_fails_at_its_count_and_stops_the_child():
-    child = py_trees.behaviours.Running(name="forever")
-    node = prepare_node(TickBudget, child=child, ticks=3)
-    with pytest.raises(AssertionError, match="ended FAILURE at tick 3"):
-        tick_until(node, Status.SUCCESS, max_ticks=10)
-    assert node.status is Status.FAILURE and "tick budget of 3" in node.feedback_message
-    assert child.status is Status.INVALID
-
-
-def test_tick_budget_passes_a_finished_child_through():
-    node = prepare_node(TickBudget, child=py_trees.behaviours.Success(name="ok"), ticks=3)
-    assert tick_until(node, Status.SUCCESS, max_ticks=1) == 1
-
-
-def test_gripper_and_move_home_act_in_one_tick(skill_context, sim_env):
+def test_gripper_and_move_home_run_across_ticks(skill_context, sim_env):
     close = prepare_node(Gripper, skill_context, action="close")
-    assert tick_until(close, Status.SUCCESS, max_ticks=1) == 1
+    assert tick_until(close, Status.SUCCESS, max_ticks=40, ctx=skill_context) > 1     # RUNNING while it closes
     assert sim_env.robot.gripper_opening() < 0.005
+    assert skill_context.events[-1] == {"tick": skill_context.tick, "event": "gripper", "node": "Gripper",
+                                        "action": "close"}
     T_home = sim_env.robot.tcp_pose()
     sim_env.robot.move_to(T_home @ np.array([[1, 0, 0, 0.05], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1.0]]))
     home = prepare_node(MoveHome, skill_context)
-    assert tick_until(home, Status.SUCCESS, max_ticks=1) == 1
+    assert tick_until(home, Status.SUCCESS, max_ticks=100, ctx=skill_context) > 1
     assert np.linalg.norm(sim_env.robot.tcp_pose()[:3, 3] - T_home[:3, 3]) < 1e-3
+    assert not sim_env.robot.motion_state().moving
 
 
 def test_gripper_rejects_an_unknown_action(skill_context):

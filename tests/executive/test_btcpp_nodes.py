@@ -76,8 +76,8 @@ def test_every_node_is_a_ports_node_of_the_btcpp_type_under_its_btcpp_id():
         "Fallback": "Control", "ReactiveFallback": "Control", "Parallel": "Control",
         "Inverter": "Decorator", "ForceSuccess": "Decorator", "ForceFailure": "Decorator",
         "RetryUntilSuccessful": "Decorator", "Repeat": "Decorator", "KeepRunningUntilFailure": "Decorator",
-        "Timeout": "Decorator",
-        "AlwaysSuccess": "Action", "AlwaysFailure": "Action",
+        "Timeout": "Decorator", "Delay": "Decorator",
+        "AlwaysSuccess": "Action", "AlwaysFailure": "Action", "Sleep": "Action",
     }
     assert all(issubclass(cls, PortsMixin) and issubclass(cls, py_trees.behaviour.Behaviour) for cls in BTCPP_NODES)
     assert set(REGISTRY["Parallel"].input_ports()) == {"success_count", "failure_count"}
@@ -246,20 +246,25 @@ class _Clock:
         return self.t
 
 
-def _timeout_tree(tmp_path, script: str):
-    """A Timeout of 250 ms over a scripted child, on a clock the test moves; (root, child, clock)."""
+def _clocked_tree(tmp_path, body: str):
+    """The tree of `body` with Timeout, Delay and Sleep on a clock the test moves; (root, Scripted leaf, clock)."""
     import functools
     from types import SimpleNamespace
 
-    from executive.btcpp_nodes import Timeout
+    from executive.btcpp_nodes import Delay, Sleep, Timeout
     clock = _Clock()
     path = tmp_path / "tree.xml"
-    path.write_text('<root BTCPP_format="4" main_tree_to_execute="Main"><BehaviorTree ID="Main">'
-                    f'<Timeout name="limit" msec="250"><Scripted name="a" script="{script}"/></Timeout>'
+    path.write_text(f'<root BTCPP_format="4" main_tree_to_execute="Main"><BehaviorTree ID="Main">{body}'
                     '</BehaviorTree></root>')
-    registry = {**REGISTRY, "Timeout": functools.partial(Timeout, context=SimpleNamespace(robot=clock))}
+    context = SimpleNamespace(robot=clock)
+    registry = {**REGISTRY, **{cls.__name__: functools.partial(cls, context=context) for cls in (Timeout, Delay, Sleep)}}
     root = parse_behaviour_tree_xml(str(path), node_registry=registry)
-    return root, next(n for n in root.iterate() if isinstance(n, Scripted)), clock
+    return root, next((n for n in root.iterate() if isinstance(n, Scripted)), None), clock
+
+
+def _timeout_tree(tmp_path, script: str):
+    """A Timeout of 250 ms over a scripted child."""
+    return _clocked_tree(tmp_path, f'<Timeout name="limit" msec="250"><Scripted name="a" script="{script}"/></Timeout>')
 
 
 def _tick_with_clock(root, clock, ticks: int) -> list:
@@ -280,3 +285,26 @@ def test_timeout_halts_a_child_still_running_after_msec_of_robot_time(tmp_path):
 def test_timeout_passes_a_child_that_finishes_in_time(tmp_path):
     root, _, clock = _timeout_tree(tmp_path, "R S")
     assert _tick_with_clock(root, clock, 2) == [R, S]
+
+
+def test_delay_waits_delay_msec_without_ticking_the_child_then_passes_its_status(tmp_path):
+    root, child, clock = _clocked_tree(tmp_path, '<Delay delay_msec="250"><Scripted name="a" script="R S"/></Delay>')
+    assert _tick_with_clock(root, clock, 3) == [R, R, R]        # 0, 0.1, 0.2 s: waiting
+    assert child.ticks == 0
+    assert _tick_with_clock(root, clock, 2) == [R, S]           # from 0.3 s the child runs
+    assert child.ticks == 2
+    assert _tick_with_clock(root, clock, 1) == [R]              # started again: the delay again
+    assert child.ticks == 2
+
+
+def test_sleep_runs_for_msec_of_robot_time_then_succeeds(tmp_path):
+    root, _, clock = _clocked_tree(tmp_path, '<Sequence><Sleep msec="200"/><Scripted name="a" script="S"/></Sequence>')
+    assert _tick_with_clock(root, clock, 3) == [R, R, S]        # 0, 0.1 s asleep; 0.2 s done, then the next child
+
+
+@pytest.mark.parametrize("body, message", [('<Delay delay_msec="-1"><AlwaysSuccess/></Delay>', "delay_msec must be >= 0"),
+                                           ('<Sleep msec="-5"/>', "msec must be >= 0")])
+def test_a_negative_duration_is_refused(tmp_path, body, message):
+    root, _, _ = _clocked_tree(tmp_path, body)
+    with pytest.raises(CompservoError, match=message):
+        root.tick_once()

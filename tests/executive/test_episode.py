@@ -71,12 +71,14 @@ def test_the_tick_budget_of_the_episode_ends_it(small_bank):
     assert r["failure_reason"] == "episode tick budget of 3 spent"
 
 
-def test_a_push_is_applied_at_its_tick_and_logged(small_bank):
+def test_a_push_is_applied_at_its_time_and_logged(small_bank):
+    # 0.1 s into the episode is the third tick at the 20 Hz control rate.
     r = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=0, max_ticks=4,
-                                  faults=[parse_fault("push@2:0.03,-0.02,10")]))
+                                  faults=[parse_fault("push@0.1:0.03,-0.02,10")]))
     assert [e for e in r["events"] if e["event"] == "fault"] == [{"tick": 2, "event": "fault",
-                                                                  "fault": "push@2:0.03,-0.02,10"}]
-    assert r["faults"] == ["push@2:0.03,-0.02,10"]
+                                                                  "fault": "push@0.1:0.03,-0.02,10"}]
+    assert r["faults"] == ["push@0.1:0.03,-0.02,10"]
+    assert r["ticks"] == 4 and r["sim_seconds"] >= 4 * 0.05
 
 
 def test_wrong_task_bank_and_bad_goal_size_are_clear_errors(small_bank):

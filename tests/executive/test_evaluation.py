@@ -114,7 +114,7 @@ def test_a_resumed_sweep_reruns_the_episodes_of_a_changed_tree(small_bank, tmp_p
     specs = [replace(s, tree=str(tree)) for s in _specs(small_bank, episodes=1) if s.tree == "flowcontrol"]
     first = run_sweep(specs, tmp_path / "out", workers=1, progress=False)
     assert run_sweep(specs, tmp_path / "out", workers=1, progress=False) == first          # unchanged: not redone
-    tree.write_text(tree.read_text().replace('ticks="400"', 'ticks="401"'))              # an edited tree
+    tree.write_text(tree.read_text().replace('msec="200000"', 'msec="200001"'))              # an edited tree
     again = run_sweep(specs, tmp_path / "out", workers=1, progress=False)
     assert again[0]["tree_sha"] != first[0]["tree_sha"]
     assert len(read_results(tmp_path / "out")) == 2 * len(specs)                           # redone and appended

@@ -18,7 +18,7 @@ def test_the_four_trees_ship():
 def test_shipped_tree_loads_and_renders(name, tmp_path):
     root = load_tree(name)
     kinds = {type(n).__name__ for n in root.iterate()}
-    assert {"PlanPath", "ServoPart", "TickBudget"} <= kinds
+    assert {"PlanPath", "ServoPart", "Timeout"} <= kinds
     replans = name in ("shape_sort", "pick_and_place", "shape_sort_no_retry", "pick_and_place_no_retry")
     assert ("ReplanAfterPart" in kinds) == replans
     for suffix in (".png", ".svg", ".dot"):
@@ -61,8 +61,8 @@ def _write(tmp_path, body: str, name="t.xml"):
      "node <PlanPath> 'p': unknown port 'partitions'"),
     ('<Sequence><PlanPath name="p" partition="three" plan="{plan}"/></Sequence>',
      "node <PlanPath> 'p': port 'partition'='three' is not a valid int"),
-    ('<TickBudget name="b" ticks="many"><ServoPart plan="{plan}"/></TickBudget>',
-     "node <TickBudget> 'b': port 'ticks'='many' is not a valid int"),
+    ('<Timeout name="b" msec="many"><ServoPart plan="{plan}"/></Timeout>',
+     "node <Timeout> 'b': port 'msec'='many' is not a valid int"),
     ('<ReplanAfterPart name="r" retries="some" plan="{plan}"><ServoPart plan="{plan}"/></ReplanAfterPart>',
      "node <ReplanAfterPart> 'r': port 'retries'='some' is not a valid int"),
 ])
@@ -83,7 +83,7 @@ def test_malformed_and_missing_files(tmp_path):
 
 
 def test_a_decorator_with_two_children_is_a_tree_error(tmp_path):
-    path = _write(tmp_path, '<TickBudget ticks="3"><ServoPart plan="{plan}"/><ServoPart plan="{plan}"/></TickBudget>')
+    path = _write(tmp_path, '<Timeout msec="3"><ServoPart plan="{plan}"/><ServoPart plan="{plan}"/></Timeout>')
     with pytest.raises(TreeError, match="exactly 1 child"):
         load_tree(path)
 

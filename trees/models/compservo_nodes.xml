@@ -25,8 +25,5 @@
     <Action ID="ServoPart">
       <inout_port name="plan" type="PlanProgress">the plan being followed (PlanPath writes it)</inout_port>
     </Action>
-    <Decorator ID="TickBudget">
-      <input_port name="ticks" type="int" default="100">ticks before the running child is stopped and this node fails</input_port>
-    </Decorator>
   </TreeNodesModel>
 </root>
