@@ -15,10 +15,11 @@ import pybullet as p
 import py_trees
 
 from robots.errors import CompservoError
+from robots.protocol import CONTROL_PERIOD_S
 
 PANEL = 384                 # each view is drawn PANEL x PANEL
 BAND = 96                   # the text band under the views
-FPS = 10
+FPS = round(1 / CONTROL_PERIOD_S)   # one frame per tick at the control rate: the video plays in real time
 
 
 class EpisodeVideo:
