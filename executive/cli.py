@@ -301,7 +301,7 @@ def _similarity(args):
 def cmd_graph(args) -> int:
     import numpy as np
 
-    from executive.episode import load_goal
+    from skills.goals import load_goal
     from robots.camera import CameraFrame
     from skills.memory import Bank
     from skills.planning import DemoGraph
@@ -390,6 +390,17 @@ def _tree_printer():
     return show
 
 
+def _objects_scene(objects: str | None) -> dict:
+    """--objects A,B[,C]: those shapes on the table, every one of them a target (the task is done when all are)."""
+    if not objects:
+        return {}
+    from robots.sim.scenes import SceneConfig
+    names = tuple(o.strip() for o in objects.split(",") if o.strip())
+    scene = {"objects": names, "target_object": "all"}
+    SceneConfig(**scene)          # unknown or repeated shapes: a user error before anything is built
+    return scene
+
+
 def cmd_run(args) -> int:
     from executive.episode import EpisodeConfig, load_goal_for_robot, run_episode
     from executive.faults import parse_fault
@@ -405,7 +416,7 @@ def cmd_run(args) -> int:
                                      ("combiner", args.combiner)) if v is not None}
     cfg = EpisodeConfig(path, robot=args.robot, task=args.task, bank=args.bank, goal=goal, seed=args.seed,
                         inputs=inputs, faults=[parse_fault(f) for f in args.fault], max_ticks=args.max_ticks,
-                        realism=_realism(args), video=args.video)
+                        realism=_realism(args), video=args.video, scene=_objects_scene(args.objects))
     show = _tree_printer() if args.show_tree else None
     result = run_episode(cfg, on_tick=show, progress_factory=lambda n, d: _progress(n, d), gui=args.gui)
     _emit(args, result, _episode_lines(result))
@@ -449,7 +460,7 @@ def _csv(text: str, cast=str) -> list:
 
 def cmd_eval(args) -> int:
     from executive.evaluation import run_sweep, summarise, write_outputs
-    from executive.experiments import EPISODES, eval_bank, grid, result_path, run_preset
+    from executive.experiments import EPISODES, eval_bank, grid, multi_object_eval_bank, result_path, run_preset
     from executive.seeds import EVAL_BANK_SEED
 
     if args.preset:
@@ -465,12 +476,20 @@ def cmd_eval(args) -> int:
         if args.task not in TASKS:
             raise CompservoError(f"unknown task '{args.task}'; choose one of: {', '.join(TASKS)}")
         demos = _csv(args.demos, int)
-        bank = args.bank or eval_bank(f"{args.task}_{args.robot}", args.task, args.robot, max(demos),
-                                      EVAL_BANK_SEED, _realism(args))
+        scene = _objects_scene(args.objects)
+        if scene:
+            if len(demos) != 1:
+                raise CompservoError("with --objects, --demos is one number: the demos of each shape")
+            bank = args.bank or multi_object_eval_bank(args.task, args.robot, demos[0], _realism(args))
+            demos = [demos[0] * 3]                       # every shape's
+        else:
+            bank = args.bank or eval_bank(f"{args.task}_{args.robot}", args.task, args.robot, max(demos),
+                                          EVAL_BANK_SEED, _realism(args))
         from executive.faults import parse_fault
         faults = tuple(parse_fault(f).spec() for f in args.fault)
         specs = grid(args.tree or [args.task], args.task, args.robot, bank, _csv(args.partitions, int), demos,
-                     _csv(args.similarity), args.episodes or 10, args.seed, faults, realism=_realism(args))
+                     _csv(args.similarity), args.episodes or 10, args.seed, faults, realism=_realism(args),
+                     scene=tuple(scene.items()))
         rows = run_sweep(specs, args.out, executor=args.executor, workers=args.workers, address=args.address,
                          videos=args.videos)
         points = summarise(rows)
@@ -741,6 +760,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="inject a fault (repeatable): push@SECONDS:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]")
     p.add_argument("--max-ticks", type=int, default=DEFAULT_MAX_TICKS,
                    help=f"episode tick budget at the {1 / CONTROL_PERIOD_S:g} Hz control rate (default: {DEFAULT_MAX_TICKS})")
+    p.add_argument("--objects", default=None, metavar="A,B[,C]",
+                   help="put these shapes on the table, every one a target (trees such as sort_all); the default "
+                        "bank then holds demos of each")
     p.add_argument("--video", default=None, metavar="OUT.mp4",
                    help="write the episode as a video: wrist view beside a third-person view, one frame per tick")
     p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
@@ -777,6 +799,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"first episode seed (default: {EVAL_EPISODE_SEED}, the evaluation seeds)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="inject a fault in every episode (repeatable): push@SECONDS:DX,DY[,DYAW_DEG] | drop:P | holes:P[,R]")
+    p.add_argument("--objects", default=None, metavar="A,B[,C]",
+                   help="put these shapes on the table, every one a target; the evaluation bank holds --demos "
+                        "demos of each")
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default: 2)")
     p.add_argument("--videos", type=int, default=0, metavar="K",
                    help="film the episodes and keep OUT/videos/POINT/seed_S.mp4 for the first K failures per point")

@@ -78,8 +78,9 @@ class ReplanAfterPart(FollowPlan):
     def _replan(self, progress: PlanProgress, why: str) -> Status:
         t0 = time.perf_counter()
         try:
-            plan = make_plan(self.ctx, progress.partition, progress.similarity, progress.selection, progress.use_goal,
-                             start_layer=progress.layer, exclude=progress.failed, combiner=progress.combiner)
+            plan = make_plan(self.ctx, progress.partition, progress.similarity, progress.selection, progress.goal,
+                             start_layer=progress.layer, exclude=progress.failed, combiner=progress.combiner,
+                             shape=progress.shape)
         except CompservoError as e:
             self.feedback_message = f"replanning failed: {e}"
             self.ctx.record("replan_failed", node=self.name, why=why, reason=str(e))

@@ -24,20 +24,22 @@ from robots.camera import CameraFrame
 from robots.config import load_robot_spec
 from robots.errors import CompservoError
 from robots.protocol import CONTROL_PERIOD_S, DEFAULT_MAX_TICKS
-from robots.sim.assets import get_shape
+from robots.sim.assets import SHAPES, get_shape
 from robots.sim.realism import DEFAULT_PROFILE, RealismProfile, load_profile
 from robots.sim.scenes import SURFACE_SIZE, SceneConfig, TaskEnv, make_env, yaw_of
 from skills.behaviours import SkillContext
+from skills.goals import load_goal
 from skills.memory import Bank, Demonstration
 from skills.memory.parts import skill_sequence
 from skills.planning import DemoGraph
 from skills.servoing.alignment import AlignmentConfig
 from skills.vision.flow import make_flow
-from skills.vision.similarity import make_similarity
+from skills.vision.similarity import Similarity, make_similarity
 
 log = logging.getLogger(__name__)
 
 DEFAULT_BANK_DEMOS = 10
+MULTI_OBJECT_BANK_SEEDS = {"trapeze": 100, "oval": 200, "semicircle": 300}
 
 
 @dataclass
@@ -93,57 +95,35 @@ def open_bank(folder: Path, task: str, robot: str, limit: int | None = None,
 
 
 def ensure_default_bank(task: str, robot: str, progress_factory=None,
-                        realism: str | RealismProfile = DEFAULT_PROFILE) -> Path:
-    """$COMPSERVO_HOME/banks/PROFILE/TASK_ROBOT, recording DEFAULT_BANK_DEMOS expert demos first when it is missing."""
+                        realism: str | RealismProfile = DEFAULT_PROFILE, every_shape: bool = False) -> Path:
+    """$COMPSERVO_HOME/banks/PROFILE/TASK_ROBOT, recording DEFAULT_BANK_DEMOS expert demos first when it is missing.
+
+    `every_shape` (scenes of several objects): TASK_ROBOT_shapes, DEFAULT_BANK_DEMOS demos of each shape (one shape
+    on the table, as a demonstration is taken), pick and place putting each on its own spot of the surface, so a
+    tree can plan for, and look for, any shape.
+    """
     from executive.recording import default_bank_dir, record_bank
-    folder = default_bank_dir(task, robot, realism)
+    folder = default_bank_dir(task, robot, realism, every_shape)
     bank = Bank(folder)
     if len(bank) == 0:
-        env = make_env(task, robot, realism=realism)
-        bar = progress_factory(DEFAULT_BANK_DEMOS, f"recording the default {task} bank "
-                                                   f"({load_profile(realism).name})") if progress_factory else None
+        shapes = sorted(SHAPES) if every_shape else [None]
+        bar = progress_factory(DEFAULT_BANK_DEMOS * len(shapes), f"recording the default {task} bank "
+                                                                 f"({load_profile(realism).name})") \
+            if progress_factory else None
         try:
-            record_bank(env, bank, DEFAULT_BANK_DEMOS, 0, progress=bar)
+            for shape in shapes:
+                scene = {} if shape is None else {"target_object": shape, "place_spots": task == "pick_and_place"}
+                env = make_env(task, robot, realism=realism, **scene)
+                try:
+                    # Each shape's demos start at their own development seeds (the single-shape bank: 0-9).
+                    first = 0 if shape is None else MULTI_OBJECT_BANK_SEEDS[shape]
+                    record_bank(env, bank, DEFAULT_BANK_DEMOS, first, progress=bar)
+                finally:
+                    env.close()
         finally:
-            env.close()
             if bar is not None:
                 bar.close()
     return folder
-
-
-def load_goal(path: str | Path, size: tuple[int, int]) -> CameraFrame:
-    """A goal frame from a PNG (RGB only) or an .npz with rgb (and depth, K for keypoints)."""
-    import cv2
-    p = Path(path)
-    if not p.exists():
-        raise CompservoError(f"goal image {p} not found")
-    if p.suffix == ".npz":
-        with np.load(p, allow_pickle=False) as z:
-            if "rgb" not in z:
-                raise CompservoError(f"goal file {p} has no 'rgb' array")
-            rgb = z["rgb"]
-            depth = z["depth"].astype(np.float32) if "depth" in z else None
-            K = z["K"].astype(np.float64) if "K" in z else None
-    else:
-        bgr = cv2.imread(str(p), cv2.IMREAD_COLOR)
-        if bgr is None:
-            raise CompservoError(f"goal image {p} is not a readable image")
-        rgb, depth, K = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), None, None
-    if rgb.ndim != 3 or rgb.shape[:2] != size or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        shape = f"{rgb.shape[1]}x{rgb.shape[0]}" + (f"x{rgb.shape[2]}" if rgb.ndim == 3 else "")
-        raise CompservoError(f"goal image {p} is {shape} {rgb.dtype}; the bank's frames are {size[1]}x{size[0]}x3 "
-                             f"uint8")
-    if depth is not None:
-        if depth.shape != size:
-            raise CompservoError(f"goal file {p}: depth is {'x'.join(map(str, depth.shape))}, rgb is "
-                                 f"{size[1]}x{size[0]}")
-        bad = int(np.count_nonzero(~np.isfinite(depth) | (depth < 0)))
-        if bad:
-            raise CompservoError(f"goal file {p}: {bad} depth values are NaN, infinite or negative (invalid "
-                                 f"depth is 0, in metres)")
-    if K is not None and (K.shape != (3, 3) or not np.all(np.isfinite(K))):
-        raise CompservoError(f"goal file {p}: K must be a finite 3x3 matrix")
-    return CameraFrame(np.ascontiguousarray(rgb), depth, K)
 
 
 def load_goal_for_robot(path: str | Path, robot: str) -> CameraFrame:
@@ -158,19 +138,29 @@ class GraphCache:
     def __init__(self, demos: dict[str, Demonstration], bank_dir: Path, skills_task: str):
         self.demos, self.bank_dir, self.task = demos, bank_dir, skills_task
         self.graphs: dict[tuple[int, str], DemoGraph] = {}
+        self.similarities: dict[tuple, Similarity] = {}
+
+    def similarity(self, name: str, **kwargs) -> Similarity:
+        """One similarity object per name and parameters for the episode (VINN's encoder is the bank's)."""
+        key = (name, *sorted(kwargs.items()))
+        if key not in self.similarities:
+            if name == "vinn":
+                kwargs = {"encoder": str(self.bank_dir / "encoder.pt"), **kwargs}
+            self.similarities[key] = make_similarity(name, **kwargs)
+        return self.similarities[key]
 
     def __call__(self, parts: int, similarity: str) -> DemoGraph:
         key = (int(parts), similarity)
         if key not in self.graphs:
-            kwargs = {"encoder": str(self.bank_dir / "encoder.pt")} if similarity == "vinn" else {}
-            self.graphs[key] = DemoGraph(self.demos, int(parts), make_similarity(similarity, **kwargs),
+            self.graphs[key] = DemoGraph(self.demos, int(parts), self.similarity(similarity),
                                          skills=skill_sequence(self.task, int(parts)),
                                          cache_path=self.bank_dir / "graph_cache.h5")
         return self.graphs[key]
 
 
 class StageTracker:
-    """Table II's stages from simulator truth, updated after every tick (evaluation only).
+    """Table II's stages from simulator truth, updated after every tick (evaluation only), for the target (with
+    several targets, the first; the episode's `objects` says which of them ended done).
 
     position: the open gripper reached the shape (TCP within 1 cm in xy, at most 3 cm above its centre);
     grasp: the shape was lifted in the gripper; orientation: while held, the shape was over its hole within 5 mm
@@ -187,7 +177,7 @@ class StageTracker:
     def update(self, tick: int) -> None:
         env = self.env
         T_obj, T_tcp = env.object_pose(), env.robot.tcp_pose()
-        held = env.stages()["grasped"]
+        held = env.object_stages(env.truth.target)["grasped"]
         if self.reached["position"] is None:
             near = np.linalg.norm(T_tcp[:2, 3] - T_obj[:2, 3]) < 0.01 and T_tcp[2, 3] - T_obj[2, 3] < 0.03
             if near and env.robot.gripper_opening() > 0.5 * self.max_opening:
@@ -244,7 +234,8 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
                              f"main tree's <SubTree> call) and none was given")
     load_robot_spec(cfg.robot)            # unknown robot -> a clear error before anything is built
     profile = load_profile(cfg.realism)
-    bank_dir = Path(cfg.bank) if cfg.bank else ensure_default_bank(task, cfg.robot, progress_factory, profile)
+    bank_dir = Path(cfg.bank) if cfg.bank else ensure_default_bank(task, cfg.robot, progress_factory, profile,
+                                                                    every_shape=bool(cfg.scene.get("objects")))
     demos = open_bank(bank_dir, task, cfg.robot, cfg.demo_limit, profile)
     first = next(iter(demos.values())).keyframes[0]
     if cfg.goal is not None and cfg.goal.size != first.image_size:
@@ -258,9 +249,10 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
         pushes = sorted((f for f in cfg.faults if f.kind == "push"), key=lambda f: f.at)
         robot = FaultyCamera(env.robot, cfg.faults, cfg.seed) if any(f.kind != "push" for f in cfg.faults) \
             else env.robot
-        ctx = SkillContext(robot=robot, demos=demos, flow=make_flow("dis"), make_graph=GraphCache(demos, bank_dir, task),
+        graphs = GraphCache(demos, bank_dir, task)
+        ctx = SkillContext(robot=robot, demos=demos, flow=make_flow("dis"), make_graph=graphs,
                            goal=cfg.goal, rng=np.random.default_rng(cfg.seed),
-                           alignment=AlignmentConfig(**cfg.alignment))
+                           alignment=AlignmentConfig(**cfg.alignment), similarity=graphs.similarity)
         root = load_tree(path, ctx, cfg.inputs)
         tree = py_trees.trees.BehaviourTree(root)
         tree.setup()
@@ -294,7 +286,8 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
         elif status is not Status.SUCCESS:
             reason = f"episode tick budget of {cfg.max_ticks} spent"
             tree.interrupt()
-        success = bool(env.stages()["success"])
+        final = env.stages()
+        success = bool(final["success"])
         if status is Status.SUCCESS and not success:
             reason = "the tree finished but the task check failed"
         events = ctx.events
@@ -303,7 +296,8 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
             "demos": len(demos), "inputs": {**{k: v for k, v in declared.items() if k != "task"}, **cfg.inputs},
             "goal": cfg.goal is not None, "faults": [f.spec() for f in cfg.faults],
             "realism": env.realism.truth(),
-            "success": success, "tree_status": status.value, "failure_reason": "" if success else reason,
+            "success": success, "objects": final["objects"], "tree_status": status.value,
+            "failure_reason": "" if success else reason,
             "ticks": ticks, "sim_seconds": round(env.robot.now() - t0, 4),
             "plans": [_wall_free(e) for e in events if e["event"] in ("plan", "replan")],
             "parts": [e for e in events if e["event"] in ("part_done", "part_failed")],

@@ -17,7 +17,8 @@ import numpy as np
 
 from executive.evaluation import EpisodeSpec, run_sweep, summarise, write_outputs
 from executive.provenance import provenance
-from executive.seeds import EVAL_BANK_SEED, EVAL_EPISODE_SEED, SELECTION_BANK_SEED, SELECTION_QUERY_SEED, check
+from executive.seeds import (EVAL_BANK_SEED, EVAL_EPISODE_SEED, MULTI_OBJECT_BANK_SEED, SELECTION_BANK_SEED,
+                             SELECTION_QUERY_SEED, check)
 from robots.errors import CompservoError
 from robots.paths import home_dir
 from robots.sim.realism import DEFAULT_PROFILE
@@ -44,6 +45,16 @@ def eval_bank(name: str, task: str, robot: str, demos: int, seed: int, realism: 
         finally:
             env.close()
     return folder
+
+
+def multi_object_eval_bank(task: str, robot: str, demos: int, realism: str = DEFAULT_PROFILE) -> Path:
+    """`demos` evaluation demos of every shape (one on the table; pick and place onto the shape's own spot), joined."""
+    from robots.sim.assets import SHAPES
+    spots = task == "pick_and_place"
+    parts = [(eval_bank(f"{task}_{robot}_{shape}" + ("_spots" if spots else ""), task, robot, demos,
+                        MULTI_OBJECT_BANK_SEED + 500 * k, realism, target_object=shape, place_spots=spots), demos)
+             for k, shape in enumerate(sorted(SHAPES))]
+    return combined_bank(f"{task}_{robot}_shapes_{demos}", parts)
 
 
 def combined_bank(name: str, parts: list[tuple[Path, int]]) -> Path:

@@ -24,13 +24,15 @@ log = logging.getLogger(__name__)
 CONTROL_RATE_HZ = 10.0
 
 
-def default_bank_dir(task: str, robot: str, realism: str | RealismProfile = DEFAULT_PROFILE) -> Path:
-    """Where `record` writes and `run` looks when no bank is given: $COMPSERVO_HOME/banks/PROFILE/TASK_ROBOT.
+def default_bank_dir(task: str, robot: str, realism: str | RealismProfile = DEFAULT_PROFILE,
+                     every_shape: bool = False) -> Path:
+    """Where `record` writes and `run` looks when no bank is given: $COMPSERVO_HOME/banks/PROFILE/TASK_ROBOT, and
+    TASK_ROBOT_shapes (demos of every shape) for scenes of several objects.
 
     One folder per realism profile, so switching profiles never finds a bank recorded in another world. A user's
     profile file gets its name and the hash of its numbers.
     """
-    return home_dir() / "banks" / profile_tag(realism) / f"{task}_{robot}"
+    return home_dir() / "banks" / profile_tag(realism) / f"{task}_{robot}{'_shapes' if every_shape else ''}"
 
 
 def profile_tag(realism: str | RealismProfile) -> str:
@@ -152,6 +154,8 @@ class RecordResult:
 def record_bank(env: TaskEnv, bank: Bank, demos: int, seed: int, frame_images: bool = False,
                 max_attempts_factor: int = 3, progress=None) -> RecordResult:
     """Record `demos` successful expert runs on seeds seed, seed+1, ...; failed runs are counted, not stored."""
+    if env.config.target_object == "all":
+        raise CompservoError("a demonstration shows one target shape: record with --target SHAPE or random")
     recorded_in = (bank.info() or {}).get("realism")
     if len(bank) and recorded_in != bank_realism(env.profile):
         raise CompservoError(f"bank {bank.folder} holds demos recorded under realism profile "

@@ -16,6 +16,7 @@ RANGES = {"development": DEVELOPMENT, "bank": BANK, "evaluation": EVALUATION}
 
 EVAL_BANK_SEED = 20_000            # evaluation banks: expert seeds 20000+ (offsets per bank within BANK)
 SELECTION_BANK_SEED = 26_000       # the similarity-selection experiment's bank (e4)
+MULTI_OBJECT_BANK_SEED = 23_000    # multi-object evaluation banks: 500 seeds per shape from here
 EVAL_EPISODE_SEED = 31_000         # the presets' episodes
 SELECTION_QUERY_SEED = 35_000      # e4's query scenes
 

@@ -27,10 +27,12 @@ from executive.episode import GraphCache, open_bank
 from executive.recording import profile_tag, record_bank
 from robots.paths import home_dir
 from robots.protocol import CONTROL_PERIOD_S
+from robots.sim.assets import SHAPES
 from robots.sim.realism import DEFAULT_PROFILE
 from robots.sim.scenes import SceneConfig, TaskEnv, make_env
 from skills.behaviours import PlanProgress, SkillContext, make_plan
 from skills.memory import Bank
+from skills.memory.demo_file import read_header
 from skills.vision.flow import make_flow
 
 TEST_BANK_SEED = 0
@@ -44,14 +46,20 @@ def scene(task: str = "shape_sort", robot: str = "iiwa", seed: int = 0, yaw_rang
 
 
 def bank_for_tests(task: str = "shape_sort", robot: str = "iiwa", demos: int = 3,
-                   realism: str = DEFAULT_PROFILE) -> Path:
-    """A small bank of expert demos (seeds 0, 1, ...), recorded on first use and then reused."""
-    folder = home_dir() / "banks" / profile_tag(realism) / f"testing_{task}_{robot}_{demos}"
+                   realism: str = DEFAULT_PROFILE, every_shape: bool = False) -> Path:
+    """A small bank of expert demos (seeds 0, 1, ...), recorded on first use and then reused; `every_shape`: that
+    many demos of each shape (pick and place onto each shape's own spot), for trees that handle several objects."""
+    suffix = "_shapes" if every_shape else ""
+    folder = home_dir() / "banks" / profile_tag(realism) / f"testing_{task}_{robot}_{demos}{suffix}"
     bank = Bank(folder)
-    if len(bank) < demos:
-        env = make_env(task, robot, realism=realism)
+    for k, shape in enumerate(sorted(SHAPES) if every_shape else [None]):
+        have = sum(1 for i in bank.ids if shape is None or read_header(bank.path(i)).target_object == shape)
+        if have >= demos:
+            continue
+        scene = {} if shape is None else {"target_object": shape, "place_spots": task == "pick_and_place"}
+        env = make_env(task, robot, realism=realism, **scene)
         try:
-            record_bank(env, bank, demos - len(bank), TEST_BANK_SEED + len(bank))
+            record_bank(env, bank, demos - have, TEST_BANK_SEED + 100 * k + have)
         finally:
             env.close()
     return folder
@@ -61,16 +69,17 @@ def context_for(env: TaskEnv, bank_dir: str | Path, seed: int = 0, **fields) -> 
     """The SkillContext a runner would make for this scene and bank (fields override, e.g. goal=...)."""
     bank_dir = Path(bank_dir)
     demos = open_bank(bank_dir, env.config.task, env.config.robot)
-    return SkillContext(robot=env.robot, demos=demos, flow=make_flow("dis"),
-                        make_graph=GraphCache(demos, bank_dir, env.config.task),
-                        rng=np.random.default_rng(seed), **fields)
+    graphs = GraphCache(demos, bank_dir, env.config.task)
+    return SkillContext(robot=env.robot, demos=demos, flow=make_flow("dis"), make_graph=graphs,
+                        rng=np.random.default_rng(seed), similarity=graphs.similarity, **fields)
 
 
 def plan_for(ctx: SkillContext, partition: int = 3, similarity: str = "fs", selection: str = "graph",
              use_goal: bool = True, combiner: str = "product") -> PlanProgress:
     """A plan from the live view, as PlanPath would write it."""
-    plan = make_plan(ctx, partition, similarity, selection, use_goal, combiner=combiner)
-    return PlanProgress(plan, 0, len(plan.nodes), partition, similarity, selection, use_goal, combiner)
+    goal = ctx.goal_named("") if use_goal else None
+    plan = make_plan(ctx, partition, similarity, selection, goal, combiner=combiner)
+    return PlanProgress(plan, 0, len(plan.nodes), partition, similarity, selection, use_goal, combiner, goal)
 
 
 def prepare_node(cls, ctx: SkillContext | None = None, child=None, namespace: str | None = None, **ports):

@@ -6,6 +6,7 @@ A port a node both reads and writes (the plan: ServoPart moves it on, ReplanAfte
 """
 from __future__ import annotations
 
+import typing
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -28,6 +29,13 @@ def node_type(cls) -> str:
     return getattr(cls, "BTCPP_TYPE", "Action")
 
 
+def _type_name(data_type) -> str:
+    # A port that takes a string constant or an object another node wrote (the goal) is a string to BT.CPP.
+    if str in typing.get_args(data_type):
+        return _TYPE_NAMES[str]
+    return _TYPE_NAMES.get(data_type, getattr(data_type, "__name__", str(data_type)))
+
+
 def _default(value) -> str:
     return str(value).lower() if isinstance(value, bool) else str(value)
 
@@ -44,8 +52,7 @@ def models_xml() -> str:
         for port in sorted(set(inputs) | set(outputs)):
             info = inputs.get(port) or outputs[port]
             tag = "inout_port" if port in inout else "input_port" if port in inputs else "output_port"
-            attrs = {"name": port, "type": _TYPE_NAMES.get(info.data_type, getattr(info.data_type, "__name__",
-                                                                                    str(info.data_type)))}
+            attrs = {"name": port, "type": _type_name(info.data_type)}
             if info.has_default:
                 attrs["default"] = _default(info.default_value)
             ET.SubElement(node, tag, attrs).text = info.description

@@ -31,8 +31,9 @@ from executive.btcpp_nodes import BTCPP_NODES
 from executive.decorators import DECORATORS
 from robots.errors import CompservoError
 from skills.behaviours import BEHAVIOURS, SkillContext
+from skills.conditions import CONDITIONS
 
-NODES = {cls.__name__: cls for cls in (*BEHAVIOURS, *DECORATORS)}          # compservo's nodes (the models file)
+NODES = {cls.__name__: cls for cls in (*BEHAVIOURS, *CONDITIONS, *DECORATORS)}          # compservo's nodes (the models file)
 BTCPP = {cls.__name__: cls for cls in BTCPP_NODES}                         # BT.CPP's standard nodes
 _STRUCTURAL = {"root", "behaviortree", "subtree", "subtreeplus", "treenodesmodel"}
 # Groot2's editor metadata: carries no behaviour, dropped before parsing (`_autoremap="false"` is the default).

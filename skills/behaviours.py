@@ -24,6 +24,7 @@ from py_trees.ports import PortInformation, PortsMixin
 from robots.camera import CameraFrame
 from robots.errors import CompservoError
 from robots.protocol import Robot
+from skills.goals import GOAL_FORMS, Goal, resolve_goal
 from skills.memory import Demonstration, partition
 from skills.memory.parts import Part
 from skills.planning import DemoGraph
@@ -32,6 +33,7 @@ from skills.servoing.alignment import AlignmentConfig
 from skills.servoing.tracking import PartServo, TrackingConfig
 from skills.servoing.tracking import Status as ServoStatus
 from skills.vision.flow import FlowBackend
+from skills.vision.similarity import Similarity, make_similarity
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +54,10 @@ class PlanProgress:
     partition: int
     similarity: str
     selection: str
-    use_goal: bool = True        # replanning plans as the first plan did: towards the goal or not, same combiner
+    use_goal: bool = True        # replanning plans as the first plan did: towards the same goal, same combiner
     combiner: str = "product"
+    goal: Goal | None = None
+    shape: str = ""              # plan over the demos of this shape only ("": all)
     layer: int = 0
     failed: set[str] = field(default_factory=set)       # node keys ("demo_id/part") that failed in this episode
     completed: list[str] = field(default_factory=list)
@@ -75,8 +79,11 @@ PORTS = {
     "similarity": PortInformation(str, description="fs, keypoints or vinn", default_value="fs"),
     "selection": PortInformation(str, description="graph (best path) or random (one random demo)",
                                  default_value="graph"),
-    "use_goal": PortInformation(bool, description="condition the plan on the episode's goal frame",
+    "use_goal": PortInformation(bool, description="condition the plan on the goal (false: plan without one)",
                                 default_value=True),
+    "goal": PortInformation(str | Goal, description=f"what to plan towards: {GOAL_FORMS}", default_value=""),
+    "shape": PortInformation(str, description="plan over the bank's demos of this shape only (a task step about one "
+                                              "object); empty: every demo", default_value=""),
     "combiner": PortInformation(str, description="path cost: product (of similarities) or inverted_sum (of "
                                                  "1 - similarity, the paper's cross-task experiment)",
                                 default_value="product"),
@@ -98,10 +105,18 @@ class SkillContext:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     events: list[dict] = field(default_factory=list)    # plans, part outcomes, replans: the episode's log
     tick: int = 0                                       # set by the runner before each tick
+    goals: dict = field(default_factory=dict)           # goals loaded for the nodes' goal ports, by name
+    similarity: Callable[..., Similarity] = make_similarity   # (name, **params), for conditions; the runner shares the graphs'
+
 
     def live_frame(self) -> CameraFrame:
         o = self.robot.observe()
         return CameraFrame(o.rgb, o.depth, o.intrinsics)
+
+    def goal_named(self, value) -> Goal | None:
+        """The goal a `goal` port value names (skills/goals.py); None when it is empty and the episode has none."""
+        size = next(iter(self.demos.values())).keyframes[0].image_size
+        return resolve_goal(value, self.demos, self.goal, size, self.goals)
 
     def record(self, kind: str, **fields) -> dict:
         event = {"tick": self.tick, "event": kind, **fields}
@@ -110,11 +125,19 @@ class SkillContext:
         return event
 
 
-def make_plan(ctx: SkillContext, partition_: int, similarity: str, selection: str, use_goal: bool,
-              start_layer: int = 0, exclude: set[str] = frozenset(), combiner: str = "product") -> Plan:
-    """A plan from the live view over the skill layers from `start_layer` on (graph search or a random demo)."""
+def make_plan(ctx: SkillContext, partition_: int, similarity: str, selection: str, goal: Goal | None,
+              start_layer: int = 0, exclude: set[str] = frozenset(), combiner: str = "product",
+              shape: str = "") -> Plan:
+    """A plan from the live view over the skill layers from `start_layer` on (graph search or a random demo);
+    with `shape`, over the demos of that shape only."""
     if selection not in SELECTIONS:
         raise CompservoError(f"unknown selection '{selection}'; choose one of: {', '.join(SELECTIONS)}")
+    if shape:
+        if not any(d.target_object == shape for d in ctx.demos.values()):
+            shapes = sorted({d.target_object for d in ctx.demos.values()})
+            raise CompservoError(f"the bank has no demo of '{shape}' (its shapes: {', '.join(shapes)})")
+        exclude = set(exclude) | {f"{i}/{p.index}" for i, d in ctx.demos.items() if d.target_object != shape
+                                  for p in partition(d, i, partition_)}
     graph = ctx.make_graph(partition_, similarity)
     if selection == "random":
         # FlowControl's baseline: one whole demo, chosen at random, followed part by part.
@@ -125,8 +148,8 @@ def make_plan(ctx: SkillContext, partition_: int, similarity: str, selection: st
         demo_id = ids[int(ctx.rng.integers(len(ids)))]
         nodes = [next(n for n in layer if n.demo_id == demo_id) for layer in graph.layers[start_layer:]]
         return Plan(nodes, [float("nan")] * len(nodes), None, float("nan"), "random")
-    goal = ctx.goal if use_goal else None
-    return graph.plan(ctx.live_frame(), goal=goal, start_layer=start_layer, exclude=exclude, combiner=combiner)
+    return graph.plan(ctx.live_frame(), goal=None if goal is None else goal.frame, start_layer=start_layer,
+                      exclude=exclude, combiner=combiner)
 
 
 def plan_event(progress: PlanProgress, why: str, seconds: float) -> dict:
@@ -135,9 +158,11 @@ def plan_event(progress: PlanProgress, why: str, seconds: float) -> dict:
 
 # --- behaviours ---------------------------------------------------------------------------------------------------
 class PlanPath(PortsMixin, py_trees.behaviour.Behaviour):
-    """Plan from the current observation (and the goal, if the episode has one); SUCCESS once the plan is written."""
+    """Plan from the current observation towards the goal (the `goal` port's, else the episode's, if any);
+    SUCCESS once the plan is written."""
 
-    INPUT_PORTS = {k: PORTS[k] for k in ("partition", "similarity", "selection", "use_goal", "combiner")}
+    INPUT_PORTS = {k: PORTS[k] for k in ("partition", "similarity", "selection", "use_goal", "combiner", "goal",
+                                         "shape")}
     OUTPUT_PORTS = {"plan": PORTS["plan"]}
 
     def __init__(self, name: str, context: SkillContext, **kwargs):
@@ -148,14 +173,16 @@ class PlanPath(PortsMixin, py_trees.behaviour.Behaviour):
         parts, sim = self.get_input("partition"), self.get_input("similarity")
         selection, use_goal = self.get_input("selection"), self.get_input("use_goal")
         combiner = self.get_input("combiner")
+        goal = self.ctx.goal_named(self.get_input("goal")) if use_goal else None
+        shape = self.get_input("shape")
         t0 = time.perf_counter()
         try:
-            plan = make_plan(self.ctx, parts, sim, selection, use_goal, combiner=combiner)
+            plan = make_plan(self.ctx, parts, sim, selection, goal, combiner=combiner, shape=shape)
         except CompservoError as e:
             self.feedback_message = f"planning failed: {e}"
             self.ctx.record("plan_failed", node=self.name, reason=str(e))
             return Status.FAILURE
-        progress = PlanProgress(plan, 0, len(plan.nodes), parts, sim, selection, use_goal, combiner)
+        progress = PlanProgress(plan, 0, len(plan.nodes), parts, sim, selection, use_goal, combiner, goal, shape)
         self._set_output("plan", progress)
         self.ctx.record("plan", node=self.name, **plan_event(progress, "initial", time.perf_counter() - t0))
         self.feedback_message = " -> ".join(n.key for n in plan.nodes)

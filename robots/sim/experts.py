@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robots.sim.assets import get_shape
-from robots.sim.scenes import TaskEnv, yaw_of, yaw_pose
+from robots.sim.scenes import PLACE_SPOTS, TaskEnv, yaw_of, yaw_pose
 
 LOCATE_HEIGHT = 0.22      # TCP height when looking at the object from above (m)
 PRE_GRASP_CLEARANCE = 0.07
@@ -124,7 +124,8 @@ class ScriptedExpert:
         return "sorter" if self.env.config.task == "shape_sort" else "surface"
 
     def _object_goal(self, spec, T_world_obj_now: np.ndarray) -> np.ndarray:
-        """The object pose at release: in its hole (shape sort) or just above the surface centre."""
+        """The object pose at release: in its hole (shape sort) or just above the surface (its centre, or the
+        shape's spot with place_spots)."""
         env = self.env
         if env.config.task == "shape_sort":
             T_hole = env.truth.holes[spec.name]
@@ -135,7 +136,8 @@ class ScriptedExpert:
             return yaw_pose([T_hole[0, 3], T_hole[1, 3], z], yaw)
         T_s = env.truth.T_world_fixture
         z = env.truth.surface_top_z + PLACE_GAP + spec.height / 2
-        return yaw_pose([T_s[0, 3], T_s[1, 3], z], yaw_of(T_world_obj_now))
+        spot = T_s @ np.array([*(PLACE_SPOTS[spec.name] if env.config.place_spots else (0.0, 0.0)), 0.0, 1.0])
+        return yaw_pose([spot[0], spot[1], z], yaw_of(T_world_obj_now))
 
 
 def run_expert(env: TaskEnv, on_waypoint: Callable[[Waypoint, dict], None] | None = None,

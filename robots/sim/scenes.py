@@ -30,6 +30,8 @@ SORTER_WALL = 0.006
 LID_THICKNESS = 0.008
 HOLE_X = {"trapeze": -0.075, "oval": 0.0, "semicircle": 0.075}
 SURFACE_SIZE = (0.12, 0.12, 0.004)         # red pick-and-place target
+# With place_spots, where each shape goes on the surface (its frame, metres): apart enough for all three.
+PLACE_SPOTS = {"trapeze": (-0.032, -0.02), "oval": (0.032, -0.02), "semicircle": (0.0, 0.035)}
 # Every scene shows the same physical objects, as in a lab: textures are fixed per object, not drawn per seed
 # (the flow matches texture, so a re-textured object would be a different object).
 TEXTURE_SEEDS = {"table": 3, "surface": 5, "sorter": 7, "trapeze": 11, "oval": 13, "semicircle": 17}
@@ -45,7 +47,7 @@ SHAPE_COLOURS = {"trapeze": (60, 110, 200), "oval": (230, 180, 40), "semicircle"
 class SceneConfig:
     task: str = "shape_sort"
     robot: str = "iiwa"
-    target_object: str = "trapeze"              # a shape name, or "random" (drawn per seed)
+    target_object: str = "trapeze"              # a shape name, "random" (drawn per seed) or "all" (every object)
     objects: tuple[str, ...] = ()               # shapes on the table; () means just the target
     yaw_range: float = YAW_RANGES["hard"]        # object yaw drawn from +-yaw_range about the hole's yaw
     position_range: float = 0.05                 # object position drawn from +-range per axis
@@ -56,15 +58,22 @@ class SceneConfig:
     # How imperfect the cell is (robots/data/realism/): a profile name, a profile file, or a loaded profile.
     realism: str | RealismProfile = DEFAULT_PROFILE
     distractors: bool = True                     # the profile's distractors; recording clears the table (False)
+    # Pick and place: each shape goes to its own spot on the surface (PLACE_SPOTS) instead of its centre, so
+    # several fit; the multi-object banks are recorded so.
+    place_spots: bool = False
 
     def __post_init__(self):
         if self.task not in TASKS:
             raise CompservoError(f"unknown task '{self.task}'; choose one of: {', '.join(TASKS)}")
         load_robot_spec(self.robot)  # validates the robot name
-        names = set(self.objects) | ({self.target_object} - {"random"})
+        if len(set(self.objects)) != len(self.objects):
+            raise CompservoError(f"objects {','.join(self.objects)}: each shape can be on the table once")
+        if self.target_object == "all" and not self.objects:
+            raise CompservoError("target_object 'all' needs the objects on the table (objects=...)")
+        names = set(self.objects) | ({self.target_object} - {"random", "all"})
         for n in names:
             get_shape(n)
-        if self.objects and self.target_object != "random" and self.target_object not in self.objects:
+        if self.objects and self.target_object not in ("random", "all") and self.target_object not in self.objects:
             raise CompservoError(f"target object {self.target_object} is not among the scene objects {self.objects}")
         if not 0 <= self.yaw_range <= np.pi:
             raise CompservoError(f"yaw_range must be in [0, pi], got {self.yaw_range}")
@@ -217,7 +226,8 @@ class TaskEnv(gym.Env):
 
     def _place_objects(self, rng, target_pose=None) -> None:
         cfg = self.config
-        target = cfg.target_object if cfg.target_object != "random" else str(rng.choice(sorted(SHAPES)))
+        target = {"random": lambda: str(rng.choice(sorted(SHAPES))), "all": lambda: cfg.objects[0]}.get(
+            cfg.target_object, lambda: cfg.target_object)()
         names = list(cfg.objects) if cfg.objects else [target]
         if target not in names:
             names.append(target)
@@ -230,7 +240,8 @@ class TaskEnv(gym.Env):
             if len(names) == 1 or d.min() >= cfg.min_object_distance:
                 break
         else:
-            raise CompservoError("could not place the objects without overlap; widen position_range")
+            raise CompservoError(f"{len(names)} objects do not fit on the table {cfg.min_object_distance * 100:.1f} cm "
+                                 f"apart within +-{spread * 100:.0f} cm; put fewer objects on it")
         yaws = fixture_yaw + rng.uniform(-1, 1, len(names)) * cfg.yaw_range
         if target_pose is not None:
             # An explicit target pose (x, y, yaw): e.g. a scene near a given demo's, for replay tests.
@@ -372,7 +383,18 @@ class TaskEnv(gym.Env):
                 "object_poses": {n: self.world.body_pose(b) for n, b in self.truth.object_ids.items()},
                 "T_world_fixture": self.truth.T_world_fixture.copy()}
 
+    @property
+    def targets(self) -> tuple[str, ...]:
+        """The objects the task is about: every one on the table for target "all", else the target alone."""
+        return tuple(self.truth.object_ids) if self.config.target_object == "all" else (self.truth.target,)
+
     def stages(self) -> dict:
+        """grasped / success of the target (of every target, for "all"), and success per target object."""
+        per = {n: self.object_stages(n) for n in self.targets}
+        return {"grasped": any(v["grasped"] for v in per.values()), "success": all(v["success"] for v in per.values()),
+                "objects": {n: v["success"] for n, v in per.items()}}
+
+    def object_stages(self, name: str) -> dict:
         raise NotImplementedError
 
 
@@ -382,19 +404,29 @@ class ShapeSortEnv(TaskEnv):
     def __init__(self, config: SceneConfig | None = None, gui: bool = False, **overrides):
         super().__init__(replace(config or SceneConfig(), task="shape_sort"), gui=gui, **overrides)
 
-    def stages(self) -> dict:
-        T = self.object_pose()
+    def object_stages(self, name: str) -> dict:
+        T = self.object_pose(name)
         T_box = self.truth.T_world_fixture
         local = np.linalg.inv(T_box) @ T
         sx, sy, _ = SORTER_SIZE
         inside_xy = abs(local[0, 3]) < sx / 2 and abs(local[1, 3]) < sy / 2
-        lifted = T[2, 3] > get_shape(self.truth.target).height / 2 + 0.03
+        lifted = T[2, 3] > get_shape(name).height / 2 + 0.03
         # Through the hole: the whole shape is below the lid's underside, inside the box walls.
-        below_lid = T[2, 3] + get_shape(self.truth.target).height / 2 < self.truth.lid_top_z - LID_THICKNESS + 0.002
-        return {"grasped": bool(lifted and self._in_gripper()), "success": bool(inside_xy and below_lid)}
+        below_lid = T[2, 3] + get_shape(name).height / 2 < self.truth.lid_top_z - LID_THICKNESS + 0.002
+        return {"grasped": bool(lifted and self._in_gripper(name)), "success": bool(inside_xy and below_lid)}
 
-    def _in_gripper(self) -> bool:
-        body = self.truth.object_ids[self.truth.target]
+    def drop_into_hole(self, name: str | None = None) -> None:
+        """Put a shape into its hole, to rest on the box floor: a sorted shape (scene set-up for tests, benches)."""
+        name = name or self.truth.target
+        T_hole = self.truth.holes[name]
+        z = self.truth.lid_top_z - LID_THICKNESS - get_shape(name).height / 2 - 0.01
+        p.resetBasePositionAndOrientation(self.truth.object_ids[name], [T_hole[0, 3], T_hole[1, 3], z],
+                                          p.getQuaternionFromEuler([0.0, 0.0, yaw_of(T_hole)]),
+                                          physicsClientId=self.world.client)
+        self.robot.advance(0.5)
+
+    def _in_gripper(self, name: str) -> bool:
+        body = self.truth.object_ids[name]
         return any(len(p.getContactPoints(self.robot.body, body, linkIndexA=l, physicsClientId=self.world.client)) > 0
                    for l in self.robot.finger_links)
 
@@ -405,11 +437,11 @@ class PickAndPlaceEnv(TaskEnv):
     def __init__(self, config: SceneConfig | None = None, gui: bool = False, **overrides):
         super().__init__(replace(config or SceneConfig(), task="pick_and_place"), gui=gui, **overrides)
 
-    def stages(self) -> dict:
-        T = self.object_pose()
+    def object_stages(self, name: str) -> dict:
+        T = self.object_pose(name)
         local = np.linalg.inv(self.truth.T_world_fixture) @ T
         sx, sy, _ = SURFACE_SIZE
-        h = get_shape(self.truth.target).height
+        h = get_shape(name).height
         on_surface = (abs(local[0, 3]) < sx / 2 and abs(local[1, 3]) < sy / 2
                       and abs(T[2, 3] - (self.truth.surface_top_z + h / 2)) < 0.006 and T[2, 2] > 0.95)
         released = self.robot.gripper_opening() > 0.5 * self.spec_robot.gripper.max_opening

@@ -8,6 +8,7 @@ from executive.tree_render import render_tree
 from executive.trees import TREES_DIR, TreeError, load_tree, tree_inputs
 
 SHIPPED = sorted(p.stem for p in TREES_DIR.glob("*.xml"))
+MULTI_OBJECT = {"sort_all", "pick_and_place_two"}       # trees for scenes of several objects (--objects)
 
 
 def test_the_four_trees_ship():
@@ -19,7 +20,7 @@ def test_shipped_tree_loads_and_renders(name, tmp_path):
     root = load_tree(name)
     kinds = {type(n).__name__ for n in root.iterate()}
     assert {"PlanPath", "ServoPart", "Timeout"} <= kinds
-    replans = name in ("shape_sort", "pick_and_place", "shape_sort_no_retry", "pick_and_place_no_retry")
+    replans = name in ("shape_sort", "pick_and_place", "shape_sort_no_retry", "pick_and_place_no_retry", *MULTI_OBJECT)
     assert ("ReplanAfterPart" in kinds) == replans
     for suffix in (".png", ".svg", ".dot"):
         out = render_tree(root, tmp_path / f"{name}{suffix}")
@@ -194,8 +195,11 @@ def test_a_groot2_saved_tree_runs_an_episode_to_success(name, tmp_path):
     path = tmp_path / f"{name}.xml"
     path.write_text(groot2_variant(name))
     task = tree_inputs(path)["task"]
-    r = run_episode(EpisodeConfig(path, bank=bank_for_tests(task, "iiwa", 3), seed=1))
+    multi = name in MULTI_OBJECT
+    scene = {"objects": ("trapeze", "oval"), "target_object": "all"} if multi else {}
+    r = run_episode(EpisodeConfig(path, bank=bank_for_tests(task, "iiwa", 3, every_shape=multi), seed=1, scene=scene))
     assert r["success"], r["failure_reason"]
+    assert all(r["objects"].values()) and len(r["objects"]) == (2 if multi else 1)
 
 
 def test_btcpp_standard_nodes_wrap_ours_and_btcpp_accepts_the_file(tmp_path):
