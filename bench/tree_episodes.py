@@ -4,9 +4,11 @@
 
 Runs `compservo run TREE --robot R --seed S --realism P` (in-process) for every shipped task tree, robot, realism
 profile and seed, on the default banks under $COMPSERVO_HOME (10 demos, expert seeds 0-9, recorded on first use
-under the profile; the seeds here start at 8000, far from anything used during development). Writes
-docs/results/tree_episodes.json: success rate with its Wilson 95 % interval, stage rates, median ticks, sim and
-wall seconds per (tree, robot, profile), every episode's summary row, and the commit that produced it.
+under the profile; the seeds here start at 8000, far from anything used during development). The trees for
+several objects (`--trees sort_all,pick_and_place_two`) run with the trapeze and the oval on the table, as
+`--objects trapeze,oval` does, on the banks of every shape. Writes --out (default docs/results/tree_episodes.json):
+success rate with its Wilson 95 % interval, stage rates, median ticks, sim and wall seconds per (tree, robot,
+profile), every episode's summary row (with the outcome per object), and the commit that produced it.
 """
 import argparse
 import json
@@ -22,6 +24,8 @@ from executive.episode import EpisodeConfig, run_episode  # noqa: E402
 from executive.evaluation import wilson_ci  # noqa: E402
 
 TREES = ("shape_sort", "pick_and_place", "flowcontrol", "selection_1p")
+# Trees for several objects, and the shapes put on the table for them (their default banks hold every shape).
+OBJECTS = {"sort_all": ("trapeze", "oval"), "pick_and_place_two": ("trapeze", "oval")}
 
 
 def main() -> None:
@@ -39,8 +43,9 @@ def main() -> None:
                                      for r in args.robots.split(",")):
             rows = []
             for s in range(args.first_seed, args.first_seed + args.seeds):
-                r = run_episode(EpisodeConfig(tree, robot=robot, seed=s, realism=realism))
-                rows.append({k: r[k] for k in ("seed", "success", "stages", "ticks", "sim_seconds",
+                scene = {"objects": OBJECTS[tree], "target_object": "all"} if tree in OBJECTS else {}
+                r = run_episode(EpisodeConfig(tree, robot=robot, seed=s, realism=realism, scene=scene))
+                rows.append({k: r[k] for k in ("seed", "success", "objects", "stages", "ticks", "sim_seconds",
                                                "wall_seconds", "failure_reason")}
                             | {"replans": len(r["plans"]) - 1,
                                "failed_parts": sum(e["event"] == "part_failed" for e in r["parts"])})
@@ -49,7 +54,8 @@ def main() -> None:
             med = lambda k: float(np.median([x[k] for x in rows]))  # noqa: E731
             wins = sum(x["success"] for x in rows)
             out["configs"].append({
-                "tree": tree, "robot": robot, "realism": realism, "episodes": len(rows),
+                "tree": tree, "robot": robot, "realism": realism, "objects": list(OBJECTS.get(tree, ())),
+                "episodes": len(rows),
                 "success_rate": wins / len(rows), "success_ci95": wilson_ci(wins, len(rows)),
                 "stage_rates": {k: float(np.mean([x["stages"][k] for x in rows]))
                                 for k in ("position", "grasp", "orientation", "success")},

@@ -478,10 +478,11 @@ def cmd_eval(args) -> int:
         demos = _csv(args.demos, int)
         scene = _objects_scene(args.objects)
         if scene:
+            from robots.sim.assets import SHAPES
             if len(demos) != 1:
                 raise CompservoError("with --objects, --demos is one number: the demos of each shape")
             bank = args.bank or multi_object_eval_bank(args.task, args.robot, demos[0], _realism(args))
-            demos = [demos[0] * 3]                       # every shape's
+            demos = [demos[0] * len(SHAPES)]             # every shape's
         else:
             bank = args.bank or eval_bank(f"{args.task}_{args.robot}", args.task, args.robot, max(demos),
                                           EVAL_BANK_SEED, _realism(args))

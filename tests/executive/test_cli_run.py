@@ -53,6 +53,12 @@ def _bad(tmp_path, small_bank):
     goal.write_bytes(b"not a png")
     nan_goal = tmp_path / "nan_goal.npz"
     np.savez(nan_goal, rgb=np.zeros((256, 256, 3), np.uint8), depth=np.full((256, 256), np.nan, np.float32))
+    nogoal = tmp_path / "nogoal.xml"
+    nogoal.write_text(f'<root BTCPP_format="4">{call}<Sequence><PlanPath goal="somewhere" plan="{{plan}}"/>'
+                      f'</Sequence></BehaviorTree></root>')
+    condition = tmp_path / "condition.xml"
+    condition.write_text(f'<root BTCPP_format="4">{call}<Sequence><GoalReached name="done"/></Sequence>'
+                         f'</BehaviorTree></root>')
     script = tmp_path / "script.xml"
     script.write_text(f'<root BTCPP_format="4">{call}<Sequence><Script code="a:=1"/></Sequence></BehaviorTree></root>')
     return [
@@ -69,6 +75,12 @@ def _bad(tmp_path, small_bank):
          "65536 depth values are NaN, infinite or negative"),
         (["run", str(script), "--bank", str(small_bank)], "unsupported BehaviorTree.CPP feature: the Script node"),
         (["tree", str(unknown)], "unknown node"),
+        (["run", str(nogoal), "--bank", str(small_bank)], "goal 'somewhere' names no goal file and is not bank:SHAPE"),
+        (["run", str(condition), "--bank", str(small_bank)], "<GoalReached> 'done': missing port 'goal'"),
+        (["run", "sort_all", "--objects", "trapeze,oval,oval"], "each shape can be on the table once"),
+        (["run", "sort_all", "--objects", "trapeze,star"], "star"),
+        (["eval", "--task", "shape_sort", "--out", str(tmp_path / "e"), "--objects", "trapeze,oval", "--demos", "2,3"],
+         "with --objects, --demos is one number"),
     ]
 
 

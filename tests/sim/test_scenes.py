@@ -273,3 +273,31 @@ def test_pick_and_place_success_needs_the_shape_on_the_surface_and_the_gripper_o
         T[2, 3] = env.truth.surface_top_z + h / 2 + 0.05
         _teleport(env, T)
         assert env.stages()["success"] is False
+
+
+def test_a_scene_of_several_targets_is_done_when_every_one_is():
+    env = make_env("shape_sort", "iiwa", objects=("trapeze", "oval"), target_object="all", realism="ideal")
+    try:
+        env.reset(seed=3)
+        assert env.targets == ("trapeze", "oval")
+        assert env.stages()["objects"] == {"trapeze": False, "oval": False}
+        env.drop_into_hole("trapeze")
+        assert env.stages()["objects"] == {"trapeze": True, "oval": False} and env.stages()["success"] is False
+        env.drop_into_hole("oval")
+        assert env.stages()["success"] is True
+    finally:
+        env.close()
+
+
+def test_more_objects_than_fit_and_repeated_shapes_are_clear_errors():
+    env = make_env("shape_sort", "iiwa", objects=("trapeze", "oval", "semicircle"), target_object="all",
+                   min_object_distance=0.3, realism="ideal")
+    try:
+        with pytest.raises(CompservoError, match="3 objects do not fit on the table 30.0 cm apart"):
+            env.reset(seed=0)
+    finally:
+        env.close()
+    with pytest.raises(CompservoError, match="each shape can be on the table once"):
+        make_env("shape_sort", "iiwa", objects=("oval", "oval"), target_object="all")
+    with pytest.raises(CompservoError, match="target_object 'all' needs the objects on the table"):
+        make_env("shape_sort", "iiwa", target_object="all")
