@@ -59,6 +59,9 @@ class EpisodeConfig:
     realism: str | RealismProfile = DEFAULT_PROFILE        # the world: a profile name or file
     alignment: dict = field(default_factory=dict)          # AlignmentConfig overrides (ablations)
     video: str | Path | None = None                         # write the episode as an .mp4 (executive/video.py)
+    # How the method reaches the simulated arm: "sim" (SimRobot itself) or "ur-rtde-standin" (the real cell's
+    # URRobot over stand-ins of ur-rtde, the gripper and the camera: the real-robot code path, UR3 only).
+    driver: str = "sim"
 
 
 def open_bank(folder: Path, task: str, robot: str, limit: int | None = None,
@@ -222,6 +225,18 @@ def _wall_free(plan_event: dict) -> dict:
     return e
 
 
+def _driver(env: TaskEnv, cfg: EpisodeConfig):
+    if cfg.driver == "sim":
+        return env.robot
+    if cfg.driver == "ur-rtde-standin":
+        if cfg.robot != "ur3":
+            raise CompservoError(f"the ur-rtde stand-in drives the UR3, not the {cfg.robot}")
+        from robots.real.cell import load_cell
+        from robots.real.standin import standin_robot
+        return standin_robot(env.robot, load_cell("ur3-real"))
+    raise CompservoError(f"unknown driver '{cfg.driver}'; choose sim or ur-rtde-standin")
+
+
 def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behaviour, int], None] | None = None,
                 progress_factory=None, gui: bool = False) -> dict:
     """Run one episode; see the module docstring for the result's fields."""
@@ -247,8 +262,9 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
     try:
         env.reset(seed=cfg.seed)
         pushes = sorted((f for f in cfg.faults if f.kind == "push"), key=lambda f: f.at)
-        robot = FaultyCamera(env.robot, cfg.faults, cfg.seed) if any(f.kind != "push" for f in cfg.faults) \
-            else env.robot
+        robot = _driver(env, cfg)
+        if any(f.kind != "push" for f in cfg.faults):
+            robot = FaultyCamera(robot, cfg.faults, cfg.seed)
         graphs = GraphCache(demos, bank_dir, task)
         ctx = SkillContext(robot=robot, demos=demos, flow=make_flow("dis"), make_graph=graphs,
                            goal=cfg.goal, rng=np.random.default_rng(cfg.seed),
@@ -271,7 +287,7 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
                 ctx.record("fault", fault=f.spec())
             tree.tick()
             # Ticks are time: the robot's clock (the simulator's physics) runs one control period per tick.
-            env.robot.advance(CONTROL_PERIOD_S)
+            robot.advance(CONTROL_PERIOD_S)
             ticks += 1
             tracker.update(ticks)
             if video is not None:

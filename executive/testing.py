@@ -70,7 +70,8 @@ def context_for(env: TaskEnv, bank_dir: str | Path, seed: int = 0, **fields) -> 
     bank_dir = Path(bank_dir)
     demos = open_bank(bank_dir, env.config.task, env.config.robot)
     graphs = GraphCache(demos, bank_dir, env.config.task)
-    return SkillContext(robot=env.robot, demos=demos, flow=make_flow("dis"), make_graph=graphs,
+    robot = fields.pop("robot", env.robot)          # e.g. the real cell's code over stand-ins of the scene's arm
+    return SkillContext(robot=robot, demos=demos, flow=make_flow("dis"), make_graph=graphs,
                         rng=np.random.default_rng(seed), similarity=graphs.similarity, **fields)
 
 

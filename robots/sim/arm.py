@@ -180,6 +180,19 @@ class SimRobot(BlockingMotion):
         self._start_arm(samples, self.realism.latency_ticks(self.world.dt))
         return True
 
+    def start_joints(self, q: np.ndarray, limits: Limits | None = None) -> None:
+        """A joint move to `q` within `limits` (default: the arm's), as a controller's moveJ does."""
+        self._start_arm(plan_joint_move(self._commanded(), np.asarray(q, dtype=float), limits or self.limits,
+                                        self.world.dt), self.realism.latency_ticks(self.world.dt))
+
+    @property
+    def arm_moving(self) -> bool:
+        return self._arm_moving()
+
+    @property
+    def gripper_moving(self) -> bool:
+        return self._gripper is not None and not self._gripper.finished
+
     def start_home(self) -> None:
         self._start_arm(plan_joint_move(self._commanded(), self.spec.home, self.limits, self.world.dt),
                         self.realism.latency_ticks(self.world.dt))

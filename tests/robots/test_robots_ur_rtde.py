@@ -1,0 +1,104 @@
+"""The real cell's arm code (robots/real/arm.py) on ur-rtde stand-ins that move the PyBullet UR3.
+
+A whole shape-sort episode runs through it; a protective stop mid-move, a lost connection and a goal outside the
+workspace box end the running motion with the reason; the real ur-rtde library, with no controller listening,
+fails in one line within the time-out.
+"""
+import time
+
+import numpy as np
+import pytest
+from py_trees.common import Status
+
+from executive.episode import EpisodeConfig, run_episode
+from executive.testing import bank_for_tests, context_for, plan_for, prepare_node, scene, tick
+from robots.errors import CompservoError
+from robots.real.cell import load_cell, pose_matrix, pose_vector
+from robots.real.standin import standin_robot
+from skills.behaviours import ServoPart
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture
+def ur3_scene():
+    env = scene("shape_sort", "ur3", seed=1)
+    yield env
+    env.close()
+
+
+def test_pose_vectors_are_ur_s_axis_angle_convention():
+    T = np.eye(4)
+    T[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]       # 90 degrees about z
+    T[:3, 3] = [0.1, 0.2, 0.3]
+    v = pose_vector(T)
+    assert np.allclose(v, [0.1, 0.2, 0.3, 0.0, 0.0, np.pi / 2])
+    assert np.allclose(pose_matrix(v), T)
+
+
+def test_a_shape_sort_episode_succeeds_through_the_real_robot_code_path():
+    r = run_episode(EpisodeConfig("shape_sort", robot="ur3", bank=bank_for_tests("shape_sort", "ur3", 3), seed=1,
+                                  driver="ur-rtde-standin"))
+    assert r["success"], r["failure_reason"]
+
+
+def _moving_servo_part(env):
+    robot = standin_robot(env.robot, load_cell("ur3-real"))
+    ctx = context_for(env, bank_for_tests("shape_sort", "ur3", 3), robot=robot)
+    node = prepare_node(ServoPart, ctx, plan=plan_for(ctx, partition=3))
+    t = 0
+    while not robot.motion_state().moving:
+        assert tick(node, ctx, t) is Status.RUNNING, node.feedback_message
+        t += 1
+        assert t < 200
+    return robot, ctx, node, t
+
+
+def test_a_protective_stop_mid_move_fails_the_part_with_the_reason(ur3_scene):
+    robot, ctx, node, t = _moving_servo_part(ur3_scene)
+    robot.control.triggerProtectiveStop()
+    assert tick(node, ctx, t) is Status.FAILURE
+    failed = [e for e in ctx.events if e["event"] == "part_failed"]
+    assert len(failed) == 1 and "protective stop on the UR controller" in failed[0]["reason"]
+
+
+def test_a_lost_connection_mid_move_fails_the_part_with_the_reason(ur3_scene):
+    robot, ctx, node, t = _moving_servo_part(ur3_scene)
+    robot.control.disconnect()
+    assert tick(node, ctx, t) is Status.FAILURE
+    assert "lost the RTDE connection to the UR controller" in node.feedback_message
+
+
+def test_a_goal_outside_the_workspace_box_moves_nothing_and_says_why(ur3_scene):
+    robot = standin_robot(ur3_scene.robot, load_cell("ur3-real"))
+    q = robot.joint_state()[0]
+    T = robot.tcp_pose()
+    T[2, 3] = 0.8
+    assert robot.start_move(T)
+    state = robot.motion_state()
+    assert not state.moving and "outside the workspace box" in state.error
+    robot.advance(0.2)
+    assert np.allclose(robot.joint_state()[0], q, atol=1e-4)
+
+
+def test_a_halt_stops_the_controller_move(ur3_scene):
+    robot = standin_robot(ur3_scene.robot, load_cell("ur3-real"))
+    T = robot.tcp_pose()
+    T[0, 3] += 0.08
+    assert robot.start_move(T)
+    robot.advance(0.2)
+    assert robot.motion_state().moving
+    robot.stop()
+    assert robot.control.calls[-1] == "stopJ" and not robot.motion_state().moving
+    robot.advance(0.5)
+    assert np.linalg.norm(robot.tcp_pose()[:3, 3] - T[:3, 3]) > 0.01       # stopped short of the goal
+
+
+def test_the_real_ur_rtde_library_without_a_controller_fails_in_one_line():
+    rtde_receive = pytest.importorskip("rtde_receive", reason="ur-rtde is in the `real` extra")
+    from robots.real.drivers import connect_arm
+    t0 = time.monotonic()
+    with pytest.raises(CompservoError, match=r"UR controller at 127.0.0.1: .*(refused|connect)"):
+        connect_arm(load_cell("ur3-real").with_host("127.0.0.1"))
+    assert time.monotonic() - t0 < 5.0
+    assert rtde_receive is not None
