@@ -10,6 +10,8 @@ import time
 from robots.errors import CompservoError
 from robots.real.cell import RealCellSpec, calibration_file
 
+GRIPPER_ACTIVATION_S = 10.0     # a 2F-85 activating from reset opens and closes fully first: a few seconds
+
 
 def connect_arm(cell: RealCellSpec):
     """(control, receive): ur-rtde's RTDEControlInterface and RTDEReceiveInterface on the cell's controller."""
@@ -33,7 +35,7 @@ def connect_cell(cell: RealCellSpec):
     from robots.real.robotiq import RobotiqGripper
     control, receive = connect_arm(cell)
     gripper = RobotiqGripper(cell.host, cell.gripper_port, timeout_s=cell.connect_timeout_s)
-    gripper.connect()
+    gripper.connect(activation_timeout_s=GRIPPER_ACTIVATION_S)
     camera = RealSenseCamera.for_robot(cell.arm, cell.camera_serial or _only_camera(), fps=cell.camera_fps)
     return URRobot(cell, control, receive, camera, gripper)
 
@@ -57,7 +59,7 @@ def doctor(cell: RealCellSpec) -> list[str]:
         raise CompservoError(f"arm: the UR controller at {cell.host} is in a protective or emergency stop")
     from robots.real.robotiq import RobotiqGripper
     gripper = RobotiqGripper(cell.host, cell.gripper_port, timeout_s=cell.connect_timeout_s)
-    gripper.connect()
+    gripper.connect(activation_timeout_s=GRIPPER_ACTIVATION_S)
     lines.append(f"gripper: Robotiq on {cell.host}:{cell.gripper_port}, opening {gripper.opening_m() * 1e3:.1f} mm")
     gripper.close()
     from robots.real.realsense import RealSenseCamera
