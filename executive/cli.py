@@ -19,6 +19,7 @@ from robots.sim.realism import DEFAULT_PROFILE, PROFILES
 
 TASKS = ("shape_sort", "pick_and_place")
 ROBOTS = ("iiwa", "ur3")
+REAL_ROBOTS = ("ur3-real",)
 
 
 def _emit(args, payload: dict, lines: list[str]) -> None:
@@ -401,11 +402,70 @@ def _objects_scene(objects: str | None) -> dict:
     return scene
 
 
+def _run_on_cell(args) -> int:
+    """`run --robot ur3-real`: the tree on the real cell (no scene to reset, no ground truth)."""
+    from executive.episode import run_on_robot
+    from robots.real.cell import load_cell
+    from robots.real.drivers import connect_cell
+    from skills.goals import load_goal
+
+    if args.bank is None:
+        raise CompservoError(f"on the real cell give the demonstrations with --bank DIR (record them with "
+                             f"compservo teleop record TASK --robot {args.robot}, or import them: compservo bank import)")
+    for flag, given in (("--objects", args.objects), ("--fault", args.fault), ("--video", args.video),
+                        ("--gui", args.gui)):
+        if given:
+            raise CompservoError(f"{flag} is for the simulator; the real cell runs without it")
+    cell = load_cell(args.robot).with_host(args.host)
+    goal = load_goal(args.goal, (cell.arm.camera.height, cell.arm.camera.width)) if args.goal else None
+    inputs = {k: str(v) for k, v in (("partition", args.partition), ("similarity", args.similarity),
+                                     ("combiner", args.combiner)) if v is not None}
+    robot = connect_cell(cell)
+    try:
+        r = run_on_robot(args.tree, robot, args.bank, goal, inputs, args.max_ticks,
+                         on_tick=_tree_printer() if args.show_tree else None)
+    finally:
+        robot.close()
+    lines = [f"{r['tree_status']}: {r['task']} on the {r['robot']} at {cell.host}, {r['ticks']} ticks, "
+             f"{r['robot_seconds']:.1f} s"] + ([f"reason: {r['failure_reason']}"] if r["failure_reason"] else [])
+    _emit(args, r, lines)
+    return 0
+
+
+def cmd_doctor(args) -> int:
+    """Check a robot part by part and say what is wrong."""
+    if args.robot in REAL_ROBOTS:
+        from robots.real.cell import load_cell
+        from robots.real.drivers import doctor
+        lines = doctor(load_cell(args.robot).with_host(args.host))
+    elif args.robot in ROBOTS:
+        from robots.calibration import calibration_file
+        from robots.sim.scenes import make_env
+        env = make_env("shape_sort", args.robot)
+        try:
+            env.reset(seed=0)
+            frame = env.robot.observe()
+            lines = [f"sim: the {args.robot} in the {env.profile.name} world, camera "
+                     f"{frame.rgb.shape[1]}x{frame.rgb.shape[0]}, gripper opening {frame.gripper_opening * 1e3:.1f} mm"]
+        finally:
+            env.close()
+        mount = calibration_file(args.robot)
+        lines.append(f"calibration: {mount}" if mount.exists() else "calibration: none written (the nominal mount)")
+    else:
+        raise CompservoError(f"unknown robot '{args.robot}'; choose one of: {', '.join(ROBOTS + REAL_ROBOTS)}")
+    _emit(args, {"robot": args.robot, "checks": lines}, lines)
+    return 0
+
+
 def cmd_run(args) -> int:
     from executive.episode import EpisodeConfig, load_goal_for_robot, run_episode
     from executive.faults import parse_fault
     from executive.trees import resolve_tree_path
 
+    if args.robot in REAL_ROBOTS:
+        return _run_on_cell(args)
+    if args.host:
+        raise CompservoError(f"--host is for the real cell (--robot {REAL_ROBOTS[0]}); the {args.robot} is simulated")
     if args.robot not in ROBOTS:
         raise CompservoError(f"unknown robot '{args.robot}'; choose one of: {', '.join(ROBOTS)}")
     if args.task is not None and args.task not in TASKS:
@@ -745,7 +805,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "under $COMPSERVO_HOME is used (recorded first when missing).")
     p.add_argument("tree", help="tree file (trees/*.xml) or a shipped tree's name: shape_sort, pick_and_place, "
                                 "flowcontrol, selection_1p")
-    p.add_argument("--robot", default="iiwa", help=f"robot: {' or '.join(ROBOTS)} (default: iiwa)")
+    p.add_argument("--robot", default="iiwa", help=f"robot: {', '.join(ROBOTS + REAL_ROBOTS)} (default: iiwa; "
+                                                   f"ur3-real: the real cell, with --host and --bank)")
+    p.add_argument("--host", default=None, help="the real cell's UR controller (default: robots/data/ur3_real.yaml)")
     p.add_argument("--task", default=None, help="task scene (default: the tree's task attribute)")
     p.add_argument("--bank", default=None, help="bank folder (default: $COMPSERVO_HOME/banks/PROFILE/TASK_ROBOT)")
     p.add_argument("--goal", default=None, help="goal image: PNG (RGB) or .npz with rgb[, depth, K]")
@@ -812,6 +874,14 @@ def build_parser() -> argparse.ArgumentParser:
     world(p)
     common(p, "print success rate and count per point as one JSON object on the last line")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("doctor", help="check a robot part by part (real cell: arm, gripper, camera, calibration)",
+                       description="Connect to the robot's parts one by one and say what works; the first that "
+                                   "does not is one line naming it, exit status 2.")
+    p.add_argument("--robot", default="ur3-real", help=f"robot: {', '.join(ROBOTS + REAL_ROBOTS)} (default: ur3-real)")
+    p.add_argument("--host", default=None, help="the real cell's UR controller (default: robots/data/ur3_real.yaml)")
+    common(p)
+    p.set_defaults(func=cmd_doctor)
 
     p = sub.add_parser("calibrate", help="hand-eye calibration of the wrist camera from a ChArUco board (simulator)",
                        description="Clear the robot's simulated cell, put a ChArUco board on the table, move through "

@@ -225,6 +225,30 @@ def _wall_free(plan_event: dict) -> dict:
     return e
 
 
+def tick_tree(tree: py_trees.trees.BehaviourTree, ctx: SkillContext, robot, max_ticks: int,
+              before: Callable[[int], None] | None = None, after: Callable[[int], None] | None = None
+              ) -> tuple[int, Status]:
+    """Tick until the root succeeds or fails or `max_ticks` pass; (ticks, root status).
+
+    Ticks are time: after each tick the robot's clock runs one control period (the simulator steps its physics,
+    a real arm's driver sleeps until then).
+    """
+    ticks, status = 0, Status.RUNNING
+    while ticks < max_ticks:
+        ctx.tick = ticks
+        if before is not None:
+            before(ticks)
+        tree.tick()
+        robot.advance(CONTROL_PERIOD_S)
+        ticks += 1
+        if after is not None:
+            after(ticks)
+        status = tree.root.status
+        if status in (Status.SUCCESS, Status.FAILURE):
+            break
+    return ticks, status
+
+
 def _driver(env: TaskEnv, cfg: EpisodeConfig):
     if cfg.driver == "sim":
         return env.robot
@@ -277,26 +301,23 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
             from executive.video import EpisodeVideo
             video = EpisodeVideo(cfg.video, env)
         t_start = time.perf_counter()
-        ticks, status, reason = 0, Status.RUNNING, ""
         t0 = env.robot.now()
-        while ticks < cfg.max_ticks:
-            ctx.tick = ticks
+
+        def before(tick: int) -> None:
             while pushes and env.robot.now() - t0 >= pushes[0].at - 1e-9:
                 f = pushes.pop(0)
                 env.push_object(f.values[0], f.values[1], np.deg2rad(f.values[2]) if len(f.values) > 2 else 0.0)
                 ctx.record("fault", fault=f.spec())
-            tree.tick()
-            # Ticks are time: the robot's clock (the simulator's physics) runs one control period per tick.
-            robot.advance(CONTROL_PERIOD_S)
-            ticks += 1
-            tracker.update(ticks)
+
+        def after(tick: int) -> None:
+            tracker.update(tick)
             if video is not None:
-                video.add(root, ticks, ctx.events)
+                video.add(root, tick, ctx.events)
             if on_tick is not None:
-                on_tick(root, ticks)
-            status = root.status
-            if status in (Status.SUCCESS, Status.FAILURE):
-                break
+                on_tick(root, tick)
+
+        ticks, status = tick_tree(tree, ctx, robot, cfg.max_ticks, before, after)
+        reason = ""
         if status is Status.FAILURE:
             reason = _failure_reason(root)
         elif status is not Status.SUCCESS:
@@ -332,3 +353,41 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
         if video is not None:
             video.close()
         env.close()
+
+
+def run_on_robot(tree: str | Path, robot, bank: str | Path, goal: CameraFrame | None = None,
+                 inputs: dict[str, str] | None = None, max_ticks: int = DEFAULT_MAX_TICKS,
+                 on_tick: Callable[[py_trees.behaviour.Behaviour, int], None] | None = None) -> dict:
+    """One run of a task tree on a robot outside the simulator (the real cell): no scene, no ground truth.
+
+    The result says what the tree did (status, failure reason, ticks, seconds on the robot's clock, plans, parts,
+    events); whether the task is done is for the person watching the cell to say.
+    """
+    path = resolve_tree_path(tree)
+    declared = tree_inputs(path)
+    task = declared.get("task")
+    demos = open_bank(Path(bank), task, robot.spec.name)
+    graphs = GraphCache(demos, Path(bank), task)
+    ctx = SkillContext(robot=robot, demos=demos, flow=make_flow("dis"), make_graph=graphs, goal=goal,
+                       similarity=graphs.similarity)
+    root = load_tree(path, ctx, inputs)
+    bt = py_trees.trees.BehaviourTree(root)
+    bt.setup()
+    t0, wall = robot.now(), time.perf_counter()
+    try:
+        ticks, status = tick_tree(bt, ctx, robot, max_ticks,
+                                  after=None if on_tick is None else (lambda t: on_tick(root, t)))
+    finally:
+        if root.status is Status.RUNNING:
+            bt.interrupt()                      # halts the running node: the arm stops
+    reason = _failure_reason(root) if status is Status.FAILURE else \
+        "" if status is Status.SUCCESS else f"tick budget of {max_ticks} spent"
+    events = ctx.events
+    return {"tree": str(path), "task": task, "robot": robot.name, "bank": str(bank), "demos": len(demos),
+            "inputs": {**{k: v for k, v in declared.items() if k != "task"}, **(inputs or {})},
+            "goal": goal is not None, "tree_status": status.value, "failure_reason": reason, "ticks": ticks,
+            "robot_seconds": round(robot.now() - t0, 3),
+            "plans": [_wall_free(e) for e in events if e["event"] in ("plan", "replan")],
+            "parts": [e for e in events if e["event"] in ("part_done", "part_failed")],
+            "events": [e for e in events if e["event"] not in ("plan", "replan", "part_done", "part_failed")],
+            "wall_seconds": round(time.perf_counter() - wall, 3)}

@@ -19,13 +19,13 @@ import sys
 import traceback
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from robots.errors import CompservoError
+from robots.native import native_output_silenced
 from robots.protocol import DEFAULT_MAX_TICKS
 from robots.sim.realism import DEFAULT_PROFILE
 
@@ -148,7 +148,7 @@ def ray_results(specs: list[EpisodeSpec], address: str | None) -> Iterator[dict]
     if started:
         # A cluster's nodes need compservo installed and the banks on a path they all see.
         try:
-            with _native_stderr_silenced():
+            with native_output_silenced():
                 ray.init(address=address, include_dashboard=False, log_to_driver=False, configure_logging=False)
         except Exception as e:      # noqa: BLE001 - Ray raises several types for a refused or unauthorised client
             first = (str(e).strip().splitlines() or [type(e).__name__])[0]
@@ -164,21 +164,6 @@ def ray_results(specs: list[EpisodeSpec], address: str | None) -> Iterator[dict]
     finally:
         if started:
             ray.shutdown()
-
-
-@contextmanager
-def _native_stderr_silenced():
-    """Ray's C++ client logs a refused connection straight to file descriptor 2 before Python sees an error; the
-    error is reported in one line instead, so the descriptor points at /dev/null while connecting."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with open(os.devnull, "w") as null:
-        os.dup2(null.fileno(), 2)
-    try:
-        yield
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
 
 
 def _ray_run(spec: EpisodeSpec) -> dict:

@@ -7,15 +7,14 @@ plans with the same model it was developed on. The calibration file `compservo c
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
+from robots.calibration import calibration_file
 from robots.config import DATA_DIR, RobotSpec, load_robot_spec, pose_from_xyz_rpy
 from robots.errors import CompservoError
-from robots.paths import home_dir
 
 REAL_ROBOTS = ("ur3-real",)
 
@@ -48,10 +47,6 @@ class RealCellSpec:
         return bool(np.all(p >= self.workspace_min) and np.all(p <= self.workspace_max))
 
 
-def calibration_file(robot: str) -> Path:
-    return home_dir() / "calibration" / f"{robot}.yaml"
-
-
 def load_cell(name: str = "ur3-real") -> RealCellSpec:
     """robots/data/ur3_real.yaml, with the camera mount of a written calibration when there is one."""
     if name not in REAL_ROBOTS:
@@ -62,8 +57,8 @@ def load_cell(name: str = "ur3-real") -> RealCellSpec:
         arm = load_robot_spec(d["arm"])
         mount = calibration_file(name)
         if mount.exists():
-            c = yaml.safe_load(mount.read_text())
-            arm = replace(arm, camera=replace(arm.camera, T_tcp_cam=np.asarray(c["T_tcp_cam"], dtype=float)))
+            c = yaml.safe_load(mount.read_text())["camera"]
+            arm = replace(arm, camera=replace(arm.camera, T_tcp_cam=pose_from_xyz_rpy(c["xyz"], c["rpy"])))
         g, cam, m, w = d["gripper"], d["camera"], d["motion"], d["workspace_box"]
         return RealCellSpec(
             name=d["name"], arm=arm, host=str(d["host"]), rtde_frequency_hz=float(d["rtde_frequency_hz"]),

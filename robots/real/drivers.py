@@ -8,7 +8,9 @@ from __future__ import annotations
 import time
 
 from robots.errors import CompservoError
-from robots.real.cell import RealCellSpec, calibration_file
+from robots.native import native_output_silenced
+from robots.calibration import calibration_file
+from robots.real.cell import RealCellSpec
 
 GRIPPER_ACTIVATION_S = 10.0     # a 2F-85 activating from reset opens and closes fully first: a few seconds
 
@@ -21,8 +23,10 @@ def connect_arm(cell: RealCellSpec):
     except ImportError:
         raise CompservoError("the real UR arm needs ur-rtde: pip install -e '.[real]'") from None
     try:
-        receive = rtde_receive.RTDEReceiveInterface(cell.host, cell.rtde_frequency_hz)
-        control = rtde_control.RTDEControlInterface(cell.host, cell.rtde_frequency_hz)
+        # ur-rtde logs a refused connection to stderr itself; the one-line error below says it.
+        with native_output_silenced():
+            receive = rtde_receive.RTDEReceiveInterface(cell.host, cell.rtde_frequency_hz)
+            control = rtde_control.RTDEControlInterface(cell.host, cell.rtde_frequency_hz)
     except RuntimeError as e:
         raise CompservoError(f"UR controller at {cell.host}: {str(e).strip()}") from None
     return control, receive
