@@ -432,6 +432,57 @@ def _run_on_cell(args) -> int:
     return 0
 
 
+def cmd_teleop(args) -> int:
+    """Record demonstrations by hand with a 3D mouse (or, in the simulator, --scripted: the expert's hand)."""
+    from executive.recording import default_bank_dir, note_recording, software_version
+    from executive.teleop import PySpaceMouse, ScriptedSpaceMouse, TeleopRecorder, depth_masker, sim_masker
+    from skills.memory import Bank
+
+    if args.task not in TASKS:
+        raise CompservoError(f"unknown task '{args.task}'; choose one of: {', '.join(TASKS)}")
+    out = Path(args.out) if args.out else default_bank_dir(args.task, args.robot, _realism(args))
+    bank = Bank(out)
+    if args.robot in REAL_ROBOTS:
+        if args.scripted:
+            raise CompservoError("--scripted drives a simulated scene; on the real cell the SpaceMouse does")
+        from robots.real.cell import load_cell
+        from robots.real.drivers import connect_cell
+        cell = load_cell(args.robot).with_host(args.host)
+        robot, env = connect_cell(cell), None
+        mouse, masker, name = PySpaceMouse(), depth_masker(min_range=0.195), cell.arm.name
+    elif args.robot in ROBOTS:
+        from robots.sim.scenes import make_env
+        env = make_env(args.task, args.robot, realism=_realism(args), target_object=args.target or "trapeze")
+        env.reset(seed=args.seed, options={"distractors": False})
+        robot, name = env.robot, args.robot
+        mouse = ScriptedSpaceMouse(env) if args.scripted else PySpaceMouse()
+        masker = sim_masker(env)
+    else:
+        raise CompservoError(f"unknown robot '{args.robot}'; choose one of: {', '.join(ROBOTS + REAL_ROBOTS)}")
+    try:
+        rec = TeleopRecorder(robot, args.task, mouse, masker, name, env.truth.target if env else args.target or "",
+                             args.seed, software_version=software_version())
+        if not rec.target:
+            raise CompservoError("on the real cell say which shape the demonstration moves: --target SHAPE")
+        print(f"teleop: jog with the mouse, press button 0 at each keyframe: "
+              f"{', '.join(k[0] for k in rec.sequence)}", file=sys.stderr)
+        demo = rec.record(on_keyframe=lambda n: print(f"  keyframe {n}", file=sys.stderr))
+        demo_id = bank.add(demo)
+        note_recording(bank, robot.spec, env.profile if env is not None else None, 1, 1)
+    finally:
+        if env is not None:
+            env.close()
+        else:
+            robot.close()
+    bad = [r for r in bank.validate() if r[0] == demo_id and not r[1]]
+    if bad:
+        raise CompservoError(f"the recorded demo does not validate: {bad[0][2]}")
+    payload = {"bank": str(out), "demo": demo_id, "frames": len(demo.tcp_poses), "keyframes": len(demo.keyframes)}
+    _emit(args, payload, [f"recorded {demo_id} ({len(demo.tcp_poses)} frames, {len(demo.keyframes)} keyframes) "
+                          f"into {out}"])
+    return 0
+
+
 def cmd_doctor(args) -> int:
     """Check a robot part by part and say what is wrong."""
     if args.robot in REAL_ROBOTS:
@@ -874,6 +925,24 @@ def build_parser() -> argparse.ArgumentParser:
     world(p)
     common(p, "print success rate and count per point as one JSON object on the last line")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("teleop", help="record demonstrations by hand with a 3D mouse (SpaceMouse)")
+    tsub = p.add_subparsers(dest="teleop_verb", required=True)
+    q = tsub.add_parser("record", help="jog the TCP with the mouse, button 0 takes each keyframe; one demo per run",
+                        description="Drive the TCP with a SpaceMouse (pyspacemouse) and press button 0 at each "
+                                    "keyframe, in the order the scripted expert records them; the demo goes into "
+                                    "the bank (default: the task's default bank). In the simulator --scripted "
+                                    "moves the mouse for you (the expert's waypoints).")
+    q.add_argument("task", help=f"task: {' or '.join(TASKS)}")
+    q.add_argument("--robot", default="ur3-real", help=f"robot: {', '.join(ROBOTS + REAL_ROBOTS)} (default: ur3-real)")
+    q.add_argument("--host", default=None, help="the real cell's UR controller (default: robots/data/ur3_real.yaml)")
+    q.add_argument("--out", default=None, help="bank folder (default: the task's default bank)")
+    q.add_argument("--target", default=None, help="the shape the demonstration moves (default in the simulator: trapeze)")
+    q.add_argument("--seed", type=int, default=0, help="simulated scene seed (default: 0)")
+    q.add_argument("--scripted", action="store_true", help="simulator only: a scripted hand moves the mouse")
+    world(q)
+    common(q)
+    q.set_defaults(func=cmd_teleop)
 
     p = sub.add_parser("doctor", help="check a robot part by part (real cell: arm, gripper, camera, calibration)",
                        description="Connect to the robot's parts one by one and say what works; the first that "

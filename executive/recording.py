@@ -151,6 +151,19 @@ class RecordResult:
     ids: list[str]
 
 
+def note_recording(bank: Bank, spec, profile: RealismProfile | None, recorded: int, attempted: int) -> None:
+    """Add to bank.json what the new demos were recorded with: the robot's setup (its view fingerprint) and the
+    world (the realism profile; None on the real cell), and how many runs it took."""
+    prev = bank.info() or {}
+    setups = dict(prev.get("robot_setup", {}))
+    setups[spec.name] = spec.view_fingerprint()
+    info = dict(recorded=prev.get("recorded", 0) + recorded, attempted=prev.get("attempted", 0) + attempted,
+                robot_setup=setups)
+    if profile is not None:
+        info["realism"] = bank_realism(profile)
+    bank.write_info(**info)
+
+
 def record_bank(env: TaskEnv, bank: Bank, demos: int, seed: int, frame_images: bool = False,
                 max_attempts_factor: int = 3, progress=None) -> RecordResult:
     """Record `demos` successful expert runs on seeds seed, seed+1, ...; failed runs are counted, not stored."""
@@ -178,9 +191,5 @@ def record_bank(env: TaskEnv, bank: Bank, demos: int, seed: int, frame_images: b
             progress.set_postfix(attempted=attempted)
     elapsed = time.perf_counter() - t0
     sizes = [bank.path(i).stat().st_size for i in ids]
-    prev = bank.info() or {}
-    setups = dict(prev.get("robot_setup", {}))
-    setups[env.robot.spec.name] = env.robot.spec.view_fingerprint()
-    bank.write_info(recorded=prev.get("recorded", 0) + len(ids), attempted=prev.get("attempted", 0) + attempted,
-                    robot_setup=setups, realism=bank_realism(env.profile))
+    note_recording(bank, env.robot.spec, env.profile, len(ids), attempted)
     return RecordResult(len(ids), attempted, elapsed / max(1, len(ids)), float(np.median(sizes)) if sizes else 0.0, ids)
