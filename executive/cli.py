@@ -672,6 +672,40 @@ def cmd_train_encoder(args) -> int:
     return 0
 
 
+def _calibrate_cell(args) -> int:
+    """calibrate --robot ur3-real: the board lies where --board-at says (to a few cm); the fit is written with --write."""
+    import numpy as np
+
+    from robots.calibration import CharucoBoard, calibrate_hand_eye, check_pose_count, write_calibration
+    from robots.real.cell import load_cell
+    from robots.real.drivers import connect_cell
+    from robots.sim.calibration_board import board_on_table
+
+    check_pose_count(args.poses)
+    cell = load_cell(args.robot).with_host(args.host)
+    board = CharucoBoard()
+    x, y, *yaw = (float(v) for v in (args.board_at or ",".join(map(str, cell.arm.object_center))).split(","))
+    robot = connect_cell(cell)
+    try:
+        robot.go_home()
+        result = calibrate_hand_eye(robot, board, board_on_table(board, (x, y), np.deg2rad(yaw[0]) if yaw else 0.0),
+                                    args.poses, args.seed)
+        robot.go_home()
+    finally:
+        robot.close()
+    found = result.to_json()
+    lines = [f"hand-eye calibration of the {args.robot} at {cell.host}: {result.views_usable} of "
+             f"{result.views_planned} views usable, reprojection rms {result.reprojection_rms_px:.3f} px",
+             f"  T_tcp_cam: xyz {np.round(np.asarray(found['xyz']) * 1e3, 3).tolist()} mm, rpy "
+             f"{np.round(np.rad2deg(found['rpy']), 4).tolist()} deg"]
+    payload = {"robot": args.robot, "host": cell.host, "calibration": found}
+    if args.write:
+        payload["written"] = str(write_calibration(result, args.robot, about={"world": f"real cell {cell.host}"}))
+        lines.append(f"wrote {payload['written']} (the cell reads it from now on)")
+    _emit(args, payload, lines)
+    return 0
+
+
 def cmd_calibrate(args) -> int:
     import numpy as np
     from scipy.spatial.transform import Rotation
@@ -680,8 +714,10 @@ def cmd_calibrate(args) -> int:
     from robots.calibration import check_pose_count, write_calibration
     from robots.sim.calibration_board import calibrate_in_sim
 
+    if args.robot in REAL_ROBOTS:
+        return _calibrate_cell(args)
     if args.robot not in ROBOTS:
-        raise CompservoError(f"unknown robot '{args.robot}'; choose one of: {', '.join(ROBOTS)}")
+        raise CompservoError(f"unknown robot '{args.robot}'; choose one of: {', '.join(ROBOTS + REAL_ROBOTS)}")
     check_pose_count(args.poses)
     result, scores = calibrate_in_sim(args.robot, _realism(args), args.seed, args.poses)
     found = result.to_json()
@@ -952,13 +988,18 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.set_defaults(func=cmd_doctor)
 
-    p = sub.add_parser("calibrate", help="hand-eye calibration of the wrist camera from a ChArUco board (simulator)",
+    p = sub.add_parser("calibrate", help="hand-eye calibration of the wrist camera from a ChArUco board (simulator "
+                                         "or the real cell)",
                        description="Clear the robot's simulated cell, put a ChArUco board on the table, move through "
                                    "POSES views of it and fit the camera mount T_tcp_cam (and the intrinsics); "
                                    "print it with its error against the simulator's true mount, and the nominal "
                                    "mount's error beside it.")
     p.add_argument("--robot", default="ur3", help=f"robot: {' or '.join(ROBOTS)} (default: ur3)")
     p.add_argument("--poses", type=int, default=DEFAULT_POSES, help=f"viewpoints (default: {DEFAULT_POSES})")
+    p.add_argument("--host", default=None, help="ur3-real: the UR controller (default: robots/data/ur3_real.yaml)")
+    p.add_argument("--board-at", default=None, metavar="X,Y[,YAW_DEG]",
+                   help="ur3-real: where the ChArUco board lies in the base frame, to a few cm (default: the "
+                        "workspace's object centre)")
     p.add_argument("--seed", type=int, default=0, help="scene and viewpoint seed (default: 0)")
     p.add_argument("--write", action="store_true",
                    help="write the result to $COMPSERVO_HOME/calibration/ROBOT.yaml (not the shipped robot data)")
