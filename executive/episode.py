@@ -26,7 +26,7 @@ from robots.errors import CompservoError
 from robots.protocol import CONTROL_PERIOD_S, DEFAULT_MAX_TICKS
 from robots.sim.assets import SHAPES, get_shape
 from robots.sim.realism import DEFAULT_PROFILE, RealismProfile, load_profile
-from robots.sim.scenes import SURFACE_SIZE, SceneConfig, TaskEnv, make_env, yaw_of
+from robots.sim.scenes import SURFACE_SIZE, SceneConfig, TaskEnv, demo_scene, make_env, yaw_of
 from skills.behaviours import SkillContext
 from skills.goals import load_goal
 from skills.memory import Bank, Demonstration
@@ -102,8 +102,8 @@ def ensure_default_bank(task: str, robot: str, progress_factory=None,
     """$COMPSERVO_HOME/banks/PROFILE/TASK_ROBOT, recording DEFAULT_BANK_DEMOS expert demos first when it is missing.
 
     `every_shape` (scenes of several objects): TASK_ROBOT_shapes, DEFAULT_BANK_DEMOS demos of each shape (one shape
-    on the table, as a demonstration is taken), pick and place putting each on its own spot of the surface, so a
-    tree can plan for, and look for, any shape.
+    on the table, as a demonstration is taken; pick and place puts each on its own spot, next to the ones placed
+    before it: robots.sim.scenes.demo_scene), so a tree can plan for, and look for, any shape.
     """
     from executive.recording import default_bank_dir, record_bank
     folder = default_bank_dir(task, robot, realism, every_shape)
@@ -115,7 +115,7 @@ def ensure_default_bank(task: str, robot: str, progress_factory=None,
             if progress_factory else None
         try:
             for shape in shapes:
-                scene = {} if shape is None else {"target_object": shape, "place_spots": task == "pick_and_place"}
+                scene = {} if shape is None else demo_scene(task, shape)
                 env = make_env(task, robot, realism=realism, **scene)
                 try:
                     # Each shape's demos start at their own development seeds (the single-shape bank: 0-9).

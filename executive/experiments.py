@@ -48,11 +48,12 @@ def eval_bank(name: str, task: str, robot: str, demos: int, seed: int, realism: 
 
 
 def multi_object_eval_bank(task: str, robot: str, demos: int, realism: str = DEFAULT_PROFILE) -> Path:
-    """`demos` evaluation demos of every shape (one on the table; pick and place onto the shape's own spot), joined."""
+    """`demos` evaluation demos of every shape (robots.sim.scenes.demo_scene), joined into one bank."""
     from robots.sim.assets import SHAPES
-    spots = task == "pick_and_place"
-    parts = [(eval_bank(f"{task}_{robot}_{shape}" + ("_spots" if spots else ""), task, robot, demos,
-                        MULTI_OBJECT_BANK_SEED + 500 * k, realism, target_object=shape, place_spots=spots), demos)
+    from robots.sim.scenes import demo_scene
+    suffix = "_spots" if task == "pick_and_place" else ""
+    parts = [(eval_bank(f"{task}_{robot}_{shape}{suffix}", task, robot, demos, MULTI_OBJECT_BANK_SEED + 500 * k,
+                        realism, **demo_scene(task, shape)), demos)
              for k, shape in enumerate(sorted(SHAPES))]
     return combined_bank(f"{task}_{robot}_shapes_{demos}", parts)
 

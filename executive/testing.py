@@ -29,7 +29,7 @@ from robots.paths import home_dir
 from robots.protocol import CONTROL_PERIOD_S
 from robots.sim.assets import SHAPES
 from robots.sim.realism import DEFAULT_PROFILE
-from robots.sim.scenes import SceneConfig, TaskEnv, make_env
+from robots.sim.scenes import SceneConfig, TaskEnv, demo_scene, make_env
 from skills.behaviours import PlanProgress, SkillContext, make_plan
 from skills.memory import Bank
 from skills.memory.demo_file import read_header
@@ -56,7 +56,7 @@ def bank_for_tests(task: str = "shape_sort", robot: str = "iiwa", demos: int = 3
         have = sum(1 for i in bank.ids if shape is None or read_header(bank.path(i)).target_object == shape)
         if have >= demos:
             continue
-        scene = {} if shape is None else {"target_object": shape, "place_spots": task == "pick_and_place"}
+        scene = {} if shape is None else demo_scene(task, shape)
         env = make_env(task, robot, realism=realism, **scene)
         try:
             record_bank(env, bank, demos - have, TEST_BANK_SEED + 100 * k + have)

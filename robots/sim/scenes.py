@@ -30,8 +30,10 @@ SORTER_WALL = 0.006
 LID_THICKNESS = 0.008
 HOLE_X = {"trapeze": -0.075, "oval": 0.0, "semicircle": 0.075}
 SURFACE_SIZE = (0.12, 0.12, 0.004)         # red pick-and-place target
-# With place_spots, where each shape goes on the surface (its frame, metres): apart enough for all three.
+# With place_spots, where each shape goes on the surface (its frame, metres): apart enough for all three. Shapes are
+# put down in PLACE_ORDER, so a demonstration of placing one shows the ones before it already on their spots.
 PLACE_SPOTS = {"trapeze": (-0.032, -0.02), "oval": (0.032, -0.02), "semicircle": (0.0, 0.035)}
+PLACE_ORDER = ("trapeze", "oval", "semicircle")
 # Every scene shows the same physical objects, as in a lab: textures are fixed per object, not drawn per seed
 # (the flow matches texture, so a re-textured object would be a different object).
 TEXTURE_SEEDS = {"table": 3, "surface": 5, "sorter": 7, "trapeze": 11, "oval": 13, "semicircle": 17}
@@ -61,6 +63,7 @@ class SceneConfig:
     # Pick and place: each shape goes to its own spot on the surface (PLACE_SPOTS) instead of its centre, so
     # several fit; the multi-object banks are recorded so.
     place_spots: bool = False
+    placed: tuple[str, ...] = ()                 # shapes already on their surface spots (with place_spots)
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -68,6 +71,10 @@ class SceneConfig:
         load_robot_spec(self.robot)  # validates the robot name
         if len(set(self.objects)) != len(self.objects):
             raise CompservoError(f"objects {','.join(self.objects)}: each shape can be on the table once")
+        if self.placed and not (self.task == "pick_and_place" and self.place_spots):
+            raise CompservoError("placed shapes sit on their spots of the surface: pick_and_place with place_spots")
+        if set(self.placed) & (set(self.objects) | {self.target_object}):
+            raise CompservoError(f"a shape is either on the table or already placed, not both: {self.placed}")
         if self.target_object == "all" and not self.objects:
             raise CompservoError("target_object 'all' needs the objects on the table (objects=...)")
         names = set(self.objects) | ({self.target_object} - {"random", "all"})
@@ -89,6 +96,14 @@ class SceneConfig:
             return YAW_RANGES[name]
         except KeyError:
             raise CompservoError(f"unknown yaw range '{name}'; choose one of: {', '.join(YAW_RANGES)}") from None
+
+
+def demo_scene(task: str, shape: str) -> dict:
+    """The scene a demonstration of `shape` is recorded in for banks of every shape: alone on the table; in pick
+    and place put on its own spot, with the shapes before it in PLACE_ORDER already on theirs."""
+    if task != "pick_and_place":
+        return {"target_object": shape}
+    return {"target_object": shape, "place_spots": True, "placed": PLACE_ORDER[:PLACE_ORDER.index(shape)]}
 
 
 def yaw_pose(xyz, yaw: float) -> np.ndarray:
@@ -114,6 +129,7 @@ class GroundTruth:
     lid_top_z: float = 0.0
     surface_top_z: float = 0.0
     distractor_ids: tuple[int, ...] = ()
+    placed_ids: dict[str, int] = field(default_factory=dict)     # shapes set on their surface spots at reset
 
 
 class TaskEnv(gym.Env):
@@ -161,13 +177,13 @@ class TaskEnv(gym.Env):
                                                          r.table_texture, size=2048))
         self.world.table_id = self.world.add_box([0.6, 0.6, 0.02], [0.35, 0.0, -0.02], texture=tex, friction=0.8)
 
-    def _add_shape(self, name: str, xy, yaw: float, tex_seed: int, index: int) -> int:
+    def _add_shape(self, name: str, xy, yaw: float, tex_seed: int, index: int, z: float = 0.0) -> int:
         spec, c = get_shape(name), self.world.client
         path = str(ensure_shape_obj(self._assets, name))
         friction, mass = self.realism.object_dynamics(index)
         col = p.createCollisionShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
         vis = p.createVisualShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
-        body = p.createMultiBody(mass, col, vis, basePosition=[xy[0], xy[1], spec.height / 2 + 1e-4],
+        body = p.createMultiBody(mass, col, vis, basePosition=[xy[0], xy[1], z + spec.height / 2 + 1e-4],
                                  baseOrientation=p.getQuaternionFromEuler([0, 0, yaw]), physicsClientId=c)
         kind = self.realism.profile.scene.objects
         if kind == "plain":
@@ -250,6 +266,10 @@ class TaskEnv(gym.Env):
         self.truth.target = target
         self.truth.object_ids = {n: self._add_shape(n, xy[i], float(yaws[i]), TEXTURE_SEEDS[n], i)
                                  for i, n in enumerate(names)}
+        for k, n in enumerate(cfg.placed):
+            spot = self.truth.T_world_fixture @ np.array([*PLACE_SPOTS[n], 0.0, 1.0])
+            self.truth.placed_ids[n] = self._add_shape(n, spot[:2], fixture_yaw, TEXTURE_SEEDS[n], len(names) + k,
+                                                       z=self.truth.surface_top_z)
 
     def _place_distractors(self) -> None:
         """The profile's clutter: small boxes and cylinders that no demo shows, clear of the shapes and the fixture."""
@@ -397,6 +417,11 @@ class TaskEnv(gym.Env):
     def object_stages(self, name: str) -> dict:
         raise NotImplementedError
 
+    def _touching_fingers(self, name: str) -> bool:
+        body = self.truth.object_ids[name]
+        return any(len(p.getContactPoints(self.robot.body, body, linkIndexA=l, physicsClientId=self.world.client)) > 0
+                   for l in self.robot.finger_links)
+
 
 class ShapeSortEnv(TaskEnv):
     """Insert the target shape through its hole in the sorter lid."""
@@ -413,7 +438,7 @@ class ShapeSortEnv(TaskEnv):
         lifted = T[2, 3] > get_shape(name).height / 2 + 0.03
         # Through the hole: the whole shape is below the lid's underside, inside the box walls.
         below_lid = T[2, 3] + get_shape(name).height / 2 < self.truth.lid_top_z - LID_THICKNESS + 0.002
-        return {"grasped": bool(lifted and self._in_gripper(name)), "success": bool(inside_xy and below_lid)}
+        return {"grasped": bool(lifted and self._touching_fingers(name)), "success": bool(inside_xy and below_lid)}
 
     def drop_into_hole(self, name: str | None = None) -> None:
         """Put a shape into its hole, to rest on the box floor: a sorted shape (scene set-up for tests, benches)."""
@@ -424,11 +449,6 @@ class ShapeSortEnv(TaskEnv):
                                           p.getQuaternionFromEuler([0.0, 0.0, yaw_of(T_hole)]),
                                           physicsClientId=self.world.client)
         self.robot.advance(0.5)
-
-    def _in_gripper(self, name: str) -> bool:
-        body = self.truth.object_ids[name]
-        return any(len(p.getContactPoints(self.robot.body, body, linkIndexA=l, physicsClientId=self.world.client)) > 0
-                   for l in self.robot.finger_links)
 
 
 class PickAndPlaceEnv(TaskEnv):
@@ -444,7 +464,10 @@ class PickAndPlaceEnv(TaskEnv):
         h = get_shape(name).height
         on_surface = (abs(local[0, 3]) < sx / 2 and abs(local[1, 3]) < sy / 2
                       and abs(T[2, 3] - (self.truth.surface_top_z + h / 2)) < 0.006 and T[2, 2] > 0.95)
-        released = self.robot.gripper_opening() > 0.5 * self.spec_robot.gripper.max_opening
+        # Let go: the gripper open (the paper's check); with several targets, this one out of the fingers (the
+        # gripper closes on the next shape later).
+        released = self.robot.gripper_opening() > 0.5 * self.spec_robot.gripper.max_opening \
+            if len(self.targets) == 1 else not self._touching_fingers(name)
         lifted = T[2, 3] > h / 2 + 0.03
         return {"grasped": bool(lifted), "success": bool(on_surface and released)}
 

@@ -11,8 +11,8 @@ import pytest
 from robots.errors import CompservoError
 from robots.sim.assets import get_shape
 from robots.sim.experts import tool_down
-from robots.sim.scenes import (LID_THICKNESS, SORTER_SIZE, SURFACE_SIZE, SceneConfig, make_env, yaw_of,
-                               yaw_pose)
+from robots.sim.scenes import (LID_THICKNESS, PLACE_SPOTS, SORTER_SIZE, SURFACE_SIZE, SceneConfig, demo_scene,
+                               make_env, yaw_of, yaw_pose)
 
 TASKS = ("shape_sort", "pick_and_place")
 OBS_KEYS = {"rgb", "depth", "tcp_pose", "gripper_opening", "joint_positions"}
@@ -301,3 +301,18 @@ def test_more_objects_than_fit_and_repeated_shapes_are_clear_errors():
         make_env("shape_sort", "iiwa", objects=("oval", "oval"), target_object="all")
     with pytest.raises(CompservoError, match="target_object 'all' needs the objects on the table"):
         make_env("shape_sort", "iiwa", target_object="all")
+
+
+def test_a_placing_demonstration_shows_the_shapes_placed_before_it_on_their_spots():
+    env = make_env("pick_and_place", "iiwa", realism="ideal", **demo_scene("pick_and_place", "oval"))
+    try:
+        env.reset(seed=0)
+        T = env.world.body_pose(env.truth.placed_ids["trapeze"])
+        local = np.linalg.inv(env.truth.T_world_fixture) @ T
+        assert np.allclose(local[:2, 3], PLACE_SPOTS["trapeze"], atol=2e-3) and T[2, 2] > 0.99
+        assert env.targets == ("oval",) and "trapeze" not in env.truth.object_ids
+    finally:
+        env.close()
+    assert demo_scene("pick_and_place", "trapeze")["placed"] == ()
+    with pytest.raises(CompservoError, match="either on the table or already placed"):
+        make_env("pick_and_place", "iiwa", target_object="oval", place_spots=True, placed=("oval",))
