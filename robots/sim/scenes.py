@@ -30,10 +30,8 @@ SORTER_WALL = 0.006
 LID_THICKNESS = 0.008
 HOLE_X = {"trapeze": -0.075, "oval": 0.0, "semicircle": 0.075}
 SURFACE_SIZE = (0.12, 0.12, 0.004)         # red pick-and-place target
-# With place_spots, where each shape goes on the surface (its frame, metres): apart enough for all three. Shapes are
-# put down in PLACE_ORDER, so a demonstration of placing one shows the ones before it already on their spots.
+# With place_spots, where each shape goes on the surface (its frame, metres): apart enough for all three.
 PLACE_SPOTS = {"trapeze": (-0.032, -0.02), "oval": (0.032, -0.02), "semicircle": (0.0, 0.035)}
-PLACE_ORDER = ("trapeze", "oval", "semicircle")
 # Every scene shows the same physical objects, as in a lab: textures are fixed per object, not drawn per seed
 # (the flow matches texture, so a re-textured object would be a different object).
 TEXTURE_SEEDS = {"table": 3, "surface": 5, "sorter": 7, "trapeze": 11, "oval": 13, "semicircle": 17}
@@ -63,7 +61,6 @@ class SceneConfig:
     # Pick and place: each shape goes to its own spot on the surface (PLACE_SPOTS) instead of its centre, so
     # several fit; the multi-object banks are recorded so.
     place_spots: bool = False
-    placed: tuple[str, ...] = ()                 # shapes already on their surface spots (with place_spots)
 
     def __post_init__(self):
         if self.task not in TASKS:
@@ -71,10 +68,7 @@ class SceneConfig:
         load_robot_spec(self.robot)  # validates the robot name
         if len(set(self.objects)) != len(self.objects):
             raise CompservoError(f"objects {','.join(self.objects)}: each shape can be on the table once")
-        if self.placed and not (self.task == "pick_and_place" and self.place_spots):
-            raise CompservoError("placed shapes sit on their spots of the surface: pick_and_place with place_spots")
-        if set(self.placed) & (set(self.objects) | {self.target_object}):
-            raise CompservoError(f"a shape is either on the table or already placed, not both: {self.placed}")
+
         if self.target_object == "all" and not self.objects:
             raise CompservoError("target_object 'all' needs the objects on the table (objects=...)")
         names = set(self.objects) | ({self.target_object} - {"random", "all"})
@@ -99,11 +93,9 @@ class SceneConfig:
 
 
 def demo_scene(task: str, shape: str) -> dict:
-    """The scene a demonstration of `shape` is recorded in for banks of every shape: alone on the table; in pick
-    and place put on its own spot, with the shapes before it in PLACE_ORDER already on theirs."""
-    if task != "pick_and_place":
-        return {"target_object": shape}
-    return {"target_object": shape, "place_spots": True, "placed": PLACE_ORDER[:PLACE_ORDER.index(shape)]}
+    """The scene a demonstration of `shape` is recorded in for banks of every shape: alone on the table (as a
+    demonstration is taken), and in pick and place put on its own spot of the surface."""
+    return {"target_object": shape, "place_spots": task == "pick_and_place"}
 
 
 def yaw_pose(xyz, yaw: float) -> np.ndarray:
@@ -129,7 +121,6 @@ class GroundTruth:
     lid_top_z: float = 0.0
     surface_top_z: float = 0.0
     distractor_ids: tuple[int, ...] = ()
-    placed_ids: dict[str, int] = field(default_factory=dict)     # shapes set on their surface spots at reset
 
 
 class TaskEnv(gym.Env):
@@ -177,13 +168,13 @@ class TaskEnv(gym.Env):
                                                          r.table_texture, size=2048))
         self.world.table_id = self.world.add_box([0.6, 0.6, 0.02], [0.35, 0.0, -0.02], texture=tex, friction=0.8)
 
-    def _add_shape(self, name: str, xy, yaw: float, tex_seed: int, index: int, z: float = 0.0) -> int:
+    def _add_shape(self, name: str, xy, yaw: float, tex_seed: int, index: int) -> int:
         spec, c = get_shape(name), self.world.client
         path = str(ensure_shape_obj(self._assets, name))
         friction, mass = self.realism.object_dynamics(index)
         col = p.createCollisionShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
         vis = p.createVisualShape(p.GEOM_MESH, fileName=path, physicsClientId=c)
-        body = p.createMultiBody(mass, col, vis, basePosition=[xy[0], xy[1], z + spec.height / 2 + 1e-4],
+        body = p.createMultiBody(mass, col, vis, basePosition=[xy[0], xy[1], spec.height / 2 + 1e-4],
                                  baseOrientation=p.getQuaternionFromEuler([0, 0, yaw]), physicsClientId=c)
         kind = self.realism.profile.scene.objects
         if kind == "plain":
@@ -266,10 +257,7 @@ class TaskEnv(gym.Env):
         self.truth.target = target
         self.truth.object_ids = {n: self._add_shape(n, xy[i], float(yaws[i]), TEXTURE_SEEDS[n], i)
                                  for i, n in enumerate(names)}
-        for k, n in enumerate(cfg.placed):
-            spot = self.truth.T_world_fixture @ np.array([*PLACE_SPOTS[n], 0.0, 1.0])
-            self.truth.placed_ids[n] = self._add_shape(n, spot[:2], fixture_yaw, TEXTURE_SEEDS[n], len(names) + k,
-                                                       z=self.truth.surface_top_z)
+
 
     def _place_distractors(self) -> None:
         """The profile's clutter: small boxes and cylinders that no demo shows, clear of the shapes and the fixture."""

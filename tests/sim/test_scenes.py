@@ -11,8 +11,8 @@ import pytest
 from robots.errors import CompservoError
 from robots.sim.assets import get_shape
 from robots.sim.experts import tool_down
-from robots.sim.scenes import (LID_THICKNESS, PLACE_SPOTS, SORTER_SIZE, SURFACE_SIZE, SceneConfig, demo_scene,
-                               make_env, yaw_of, yaw_pose)
+from robots.sim.scenes import (LID_THICKNESS, PLACE_SPOTS, SORTER_SIZE, SURFACE_SIZE, SceneConfig, make_env,
+                               yaw_of, yaw_pose)
 
 TASKS = ("shape_sort", "pick_and_place")
 OBS_KEYS = {"rgb", "depth", "tcp_pose", "gripper_opening", "joint_positions"}
@@ -303,16 +303,18 @@ def test_more_objects_than_fit_and_repeated_shapes_are_clear_errors():
         make_env("shape_sort", "iiwa", target_object="all")
 
 
-def test_a_placing_demonstration_shows_the_shapes_placed_before_it_on_their_spots():
-    env = make_env("pick_and_place", "iiwa", realism="ideal", **demo_scene("pick_and_place", "oval"))
+def test_a_placed_shape_counts_as_let_go_once_out_of_the_fingers_when_there_are_several_targets():
+    env = make_env("pick_and_place", "iiwa", objects=("trapeze", "oval"), target_object="all", realism="ideal")
     try:
         env.reset(seed=0)
-        T = env.world.body_pose(env.truth.placed_ids["trapeze"])
-        local = np.linalg.inv(env.truth.T_world_fixture) @ T
-        assert np.allclose(local[:2, 3], PLACE_SPOTS["trapeze"], atol=2e-3) and T[2, 2] > 0.99
-        assert env.targets == ("oval",) and "trapeze" not in env.truth.object_ids
+        spot = env.truth.T_world_fixture @ np.array([*PLACE_SPOTS["trapeze"], 0.0, 1.0])
+        h = get_shape("trapeze").height
+        quat = p.getQuaternionFromEuler([0.0, 0.0, yaw_of(env.truth.T_world_fixture)])
+        p.resetBasePositionAndOrientation(env.truth.object_ids["trapeze"],
+                                          [spot[0], spot[1], env.truth.surface_top_z + h / 2 + 1e-4], quat,
+                                          physicsClientId=env.world.client)
+        env.robot.close_gripper()          # the gripper closed (on the next shape, say): the trapeze is still placed
+        env.robot.advance(0.3)
+        assert env.stages()["objects"] == {"trapeze": True, "oval": False}
     finally:
         env.close()
-    assert demo_scene("pick_and_place", "trapeze")["placed"] == ()
-    with pytest.raises(CompservoError, match="either on the table or already placed"):
-        make_env("pick_and_place", "iiwa", target_object="oval", place_spots=True, placed=("oval",))
