@@ -12,7 +12,8 @@ error we are after: with the reported K, neither the closed form alone nor the c
 point from a turned camera is only perspective, so the views are tilted and the board reaches the image's edges.
 Lens distortion stays zero, as in the project's pinhole camera model (robots/camera.py).
 
-Only the `Robot` protocol is used (move_to, observe), so the same code calibrates a real arm.
+Only the `Robot` protocol is used (`observe`, and the blocking `move_to` of `BlockingMotion`, which both the
+simulated and the real arm have), so the same code calibrates a real arm (`compservo calibrate --robot ur3-real`).
 """
 from __future__ import annotations
 

@@ -190,7 +190,7 @@ class PlanPath(PortsMixin, py_trees.behaviour.Behaviour):
 
 
 class ServoPart(PortsMixin, py_trees.behaviour.Behaviour):
-    """Servo the plan's current part: frame alignment + sequence tracking, one servo step per tick.
+    """Servo the plan's current part: frame alignment + sequence tracking, the arm moving across ticks.
 
     RUNNING while servoing; SUCCESS at the part's end (the plan moves on to its next part); FAILURE with the
     reason on an exhausted keyframe budget or repeated fit failures (the part is marked failed in the plan).
