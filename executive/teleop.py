@@ -3,7 +3,7 @@
 At the control rate (20 Hz) the mouse's translation axes and its twist move the TCP (tool pointing down, as the
 demonstrations and the servo expect; tilting is ignored) by a velocity goal the arm follows non-blockingly, and every
 tick's proprioception is a row of the demonstration. Button 0 takes the next keyframe of the task in the order the
-scripted expert records them (KEYFRAMES: same names, kinds, gripper actions and mask labels), running its gripper
+scripted expert records them (skills/memory/parts.expert_keyframes: names, kinds, gripper actions, mask labels), running its gripper
 action first (at gripper_close / gripper_open). The recording ends after the last keyframe (retreat) and goes into
 the bank's HDF5 format; masks come from `masker` (on the cell: from depth, see skills/vision/depth_masks.py,
 then reviewed with `compservo bank mask`).
@@ -24,23 +24,7 @@ from robots.camera import CameraFrame
 from robots.errors import CompservoError
 from robots.protocol import CONTROL_PERIOD_S
 from skills.memory import Demonstration, Keyframe
-
-# The keyframes of a demonstration, in order: (name, kind, gripper action, mask label). The finishing keyframe is
-# "insert" (shape sort) or "place"; the fixture is "sorter" or "surface". A test checks the scripted expert's.
-_SEQUENCE = (("start", "skip", "none", "target_shape"), ("locate_high", "servo", "none", "target_shape"),
-             ("pre_grasp", "servo", "none", "target_shape"), ("grasp", "skip", "none", "target_shape"),
-             ("gripper_close", "skip", "close", "target_shape"), ("lift", "skip", "none", "FIXTURE"),
-             ("over_target", "servo", "none", "FIXTURE"), ("FINISH", "servo", "none", "FIXTURE"),
-             ("gripper_open", "skip", "open", "FIXTURE"), ("retreat", "skip", "none", "FIXTURE+target_shape"))
-_TASK_WORDS = {"shape_sort": ("insert", "sorter"), "pick_and_place": ("place", "surface")}
-
-
-def keyframe_sequence(task: str) -> list[tuple[str, str, str, str]]:
-    if task not in _TASK_WORDS:
-        raise CompservoError(f"unknown task '{task}'; choose one of: {', '.join(_TASK_WORDS)}")
-    finish, fixture = _TASK_WORDS[task]
-    return [(n.replace("FINISH", finish), k, g, m.replace("FIXTURE", fixture)) for n, k, g, m in _SEQUENCE]
-
+from skills.memory.parts import expert_keyframes
 
 @dataclass(frozen=True)
 class MouseState:
@@ -86,7 +70,7 @@ class TeleopRecorder:
     def __init__(self, robot, task: str, mouse, masker: Callable, robot_name: str, target: str, seed: int = 0,
                  limits: JogLimits = JogLimits(), software_version: str = ""):
         self.robot, self.task, self.mouse, self.masker = robot, task, mouse, masker
-        self.sequence = keyframe_sequence(task)
+        self.sequence = expert_keyframes(task)
         self.robot_name, self.target, self.seed, self.limits = robot_name, target, seed, limits
         self.software_version = software_version
         self.rows: dict[str, list] = {k: [] for k in ("tcp", "grip", "q", "goal", "cmd")}

@@ -72,7 +72,7 @@ from skills.memory.bank import Bank
 from skills.memory.checks import check_demo
 from skills.memory.demo_file import read_header
 from skills.memory.errors import BankError
-from skills.memory.parts import PARTITIONS, partition_names, skill_sequence
+from skills.memory.parts import PARTITIONS, expert_keyframes, partition_names
 from skills.memory.schema import Demonstration, FieldError, Keyframe
 
 FORMAT = "flowcontrol"
@@ -83,7 +83,6 @@ GRIPPER_OPEN, GRIPPER_CLOSE = 1, -1  # robot_io RobotEnv.step
 
 # The scripted expert's keyframes up to the finishing move (robots/sim/experts.py ScriptedExpert.waypoints); the
 # finishing move is named after the task's finishing skill, then the gripper opens and the hand retreats.
-_EXPERT_NAMES_BEFORE_FINISH = ("start", "locate_high", "pre_grasp", "grasp", "gripper_close", "lift", "over_target")
 _GRIPPER_NAMES = {"gripper_close": "close", "gripper_open": "open"}
 _FRAME_FILE = re.compile(r"^frame_(\d+)\.npz$")
 
@@ -94,8 +93,7 @@ class RecordingError(CompservoError):
 
 def expert_keyframe_names(task: str) -> tuple[str, ...]:
     """The keyframe names the scripted expert records for task (BankError for an unknown task)."""
-    finish = skill_sequence(task, 1)[0][-1]
-    return (*_EXPERT_NAMES_BEFORE_FINISH, finish, "gripper_open", "retreat")
+    return tuple(k[0] for k in expert_keyframes(task))
 
 
 # ----------------------------------------------------------------------------------------- .npz members

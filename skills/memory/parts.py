@@ -43,6 +43,22 @@ def _check_parts(parts: int) -> None:
         raise BankError(f"unknown partition into {parts!r} parts; expected one of {PARTITIONS}")
 
 
+# The keyframes a demonstration of either task holds, in order, as the scripted expert records them:
+# (name, kind, gripper action, mask label); FINISH is the task's finishing skill and FIXTURE its fixture.
+_EXPERT_KEYFRAMES = (("start", "skip", "none", "target_shape"), ("locate_high", "servo", "none", "target_shape"),
+                     ("pre_grasp", "servo", "none", "target_shape"), ("grasp", "skip", "none", "target_shape"),
+                     ("gripper_close", "skip", "close", "target_shape"), ("lift", "skip", "none", "FIXTURE"),
+                     ("over_target", "servo", "none", "FIXTURE"), ("FINISH", "servo", "none", "FIXTURE"),
+                     ("gripper_open", "skip", "open", "FIXTURE"), ("retreat", "skip", "none", "FIXTURE+target_shape"))
+_FIXTURE = {"shape_sort": "sorter", "pick_and_place": "surface"}
+
+
+def expert_keyframes(task: str) -> list[tuple[str, str, str, str]]:
+    """(name, kind, gripper action, mask label) of each keyframe the scripted expert records for `task`."""
+    finish = _finish_skill(task)
+    return [(n.replace("FINISH", finish), k, g, m.replace("FIXTURE", _FIXTURE[task])) for n, k, g, m in _EXPERT_KEYFRAMES]
+
+
 def skill_sequence(task: str, parts: int) -> list[tuple[str, ...]]:
     """The ordered skill labels of the parts, e.g. [("locate", "grasp"), ("insert",)] for 2-P shape_sort."""
     _check_parts(parts)

@@ -4,9 +4,9 @@ import pytest
 from executive.cli import main
 from executive.episode import EpisodeConfig, run_episode
 from executive.recording import record_demo
-from executive.teleop import keyframe_sequence
 from robots.sim.scenes import make_env
 from skills.memory import Bank
+from skills.memory.parts import expert_keyframes
 
 pytestmark = pytest.mark.slow
 
@@ -18,7 +18,7 @@ def test_the_keyframe_sequence_is_the_scripted_expert_s(task):
         demo, _ = record_demo(env, seed=1)
     finally:
         env.close()
-    assert [(k.name, k.kind, k.gripper_action, k.mask_label) for k in demo.keyframes] == keyframe_sequence(task)
+    assert [(k.name, k.kind, k.gripper_action, k.mask_label) for k in demo.keyframes] == expert_keyframes(task)
 
 
 def test_a_teleoperated_demo_validates_and_the_method_follows_it_to_success(tmp_path, capsys):
@@ -28,7 +28,7 @@ def test_a_teleoperated_demo_validates_and_the_method_follows_it_to_success(tmp_
     b = Bank(bank)
     assert len(b) == 1 and all(ok for _, ok, _ in b.validate())
     demo = b.load(b.ids[0])
-    assert [k.name for k in demo.keyframes] == [k[0] for k in keyframe_sequence("shape_sort")]
+    assert [k.name for k in demo.keyframes] == [k[0] for k in expert_keyframes("shape_sort")]
     assert demo.control_rate_hz == 20.0 and demo.target_object == "trapeze"
     # Replayed: the method (shape_sort: 3 parts, replanning) servos that one demo on the scene it was taken in,
     # with the world's distractors back on the table.

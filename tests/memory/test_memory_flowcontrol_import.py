@@ -139,7 +139,7 @@ def test_expert_names_match_the_scripted_expert():
         env = SimpleNamespace(
             robot=SimpleNamespace(tcp_pose=lambda: np.eye(4)), object_pose=lambda: T,
             spec_robot=SimpleNamespace(camera=SimpleNamespace(T_tcp_cam=np.eye(4))),
-            config=SimpleNamespace(task=task),
+            config=SimpleNamespace(task=task, place_spots=False),
             truth=SimpleNamespace(target=shape.name, holes={shape.name: np.eye(4)}, lid_top_z=0.1,
                                   T_world_fixture=np.eye(4), surface_top_z=0.0))
         assert tuple(wp.name for wp in ScriptedExpert(env).waypoints()) == expert_keyframe_names(task)
