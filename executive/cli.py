@@ -907,7 +907,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--combiner", default=None, choices=("product", "inverted_sum"),
                    help="path cost (default: the tree's combiner input)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                   help="inject a fault (repeatable): push@SECONDS:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]")
+                   help="inject a fault (repeatable): push@SECONDS:DX,DY[,DYAW_DEG] | push@partN:... | drop:P | holes:P[,RADIUS_PX]")
     p.add_argument("--max-ticks", type=int, default=DEFAULT_MAX_TICKS,
                    help=f"episode tick budget at the {1 / CONTROL_PERIOD_S:g} Hz control rate (default: {DEFAULT_MAX_TICKS})")
     p.add_argument("--objects", default=None, metavar="A,B[,C]",
@@ -948,7 +948,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=EVAL_EPISODE_SEED,
                    help=f"first episode seed (default: {EVAL_EPISODE_SEED}, the evaluation seeds)")
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                   help="inject a fault in every episode (repeatable): push@SECONDS:DX,DY[,DYAW_DEG] | drop:P | holes:P[,R]")
+                   help="inject a fault in every episode (repeatable): push@SECONDS:DX,DY[,DYAW_DEG] | push@partN:... | drop:P | holes:P[,R]")
     p.add_argument("--objects", default=None, metavar="A,B[,C]",
                    help="put these shapes on the table, every one a target; the evaluation bank holds --demos "
                         "demos of each")

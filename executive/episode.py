@@ -285,7 +285,7 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
     video = None
     try:
         env.reset(seed=cfg.seed)
-        pushes = sorted((f for f in cfg.faults if f.kind == "push"), key=lambda f: f.at)
+        pushes = [f for f in cfg.faults if f.kind == "push"]
         robot = _driver(env, cfg)
         if any(f.kind != "push" for f in cfg.faults):
             robot = FaultyCamera(robot, cfg.faults, cfg.seed)
@@ -304,8 +304,9 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
         t0 = env.robot.now()
 
         def before(tick: int) -> None:
-            while pushes and env.robot.now() - t0 >= pushes[0].at - 1e-9:
-                f = pushes.pop(0)
+            done = sum(e["event"] == "part_done" for e in ctx.events)
+            for f in [f for f in pushes if f.due(env.robot.now() - t0, done)]:
+                pushes.remove(f)
                 env.push_object(f.values[0], f.values[1], np.deg2rad(f.values[2]) if len(f.values) > 2 else 0.0)
                 ctx.record("fault", fault=f.spec())
 

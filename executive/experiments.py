@@ -220,13 +220,14 @@ def preset_e3(episodes: int = EPISODES, realism: str = DEFAULT_PROFILE) -> list[
                           realism)
 
 
-# 3 cm + 3 cm and 20° at 4 s: during the grasp part (development seeds 9000-9004 end locate at 1.7-3.9 s and
-# grasp at 8.5-10.8 s).
-PUSH = "push@4:0.03,-0.03,20"
+# 3 cm + 3 cm and 20° right after the locate part, before the grasp part's first motion (the arm above the shape).
+# A push at a fixed time (4 s, tried first) found the open gripper already around the shape on most scenes (locate
+# ends 1.7-3.9 s in on development seeds 9000-9004) and knocked the shape out of it: a different fault.
+PUSH = "push@part1:0.03,-0.03,20"
 # 6 cm + 6 cm and 30°: the shape leaves the close-up view, so the servo cannot absorb the push within the part.
 # Chosen on development seeds (9000+, 12 episodes) after the small push gave 100 % with and without replanning:
 # 92 % with ReplanAfterPart (restart from home) against 75 % planning once.
-PUSH_FAR = "push@4:0.06,-0.06,30"
+PUSH_FAR = "push@part1:0.06,-0.06,30"
 DROP = "drop:0.3"
 FAULT_ARMS = (("plan once", "shape_sort_no_replan"), ("replan", "shape_sort_no_retry"),
               ("replan + recovery", "shape_sort"))

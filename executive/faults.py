@@ -3,6 +3,8 @@
 Faults are given as short strings (the CLI's --fault, the eval sweeps):
     push@T:DX,DY[,DYAW]   T seconds into the episode (robot clock), move the target object by (DX, DY) metres (and DYAW
                           degrees)
+    push@partN:DX,DY[,DYAW]   the same as soon as N parts have been servoed (push@part1: right after the locate
+                          part, before the grasp part's first motion: where a push finds the arm above the shape)
     drop:P                each camera frame is lost with probability P (the robot sees the previous one again)
     holes:P[,R]           each frame gets, with probability P, 1-4 depth holes of radius R pixels (default 12)
 Random faults draw from their own generator seeded by the episode seed, so an episode stays reproducible.
@@ -15,7 +17,7 @@ import numpy as np
 from robots.errors import CompservoError
 from robots.protocol import Observation
 
-FAULT_HELP = "push@SECONDS:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]"
+FAULT_HELP = "push@SECONDS:DX,DY[,DYAW_DEG] | push@partN:DX,DY[,DYAW_DEG] | drop:P | holes:P[,RADIUS_PX]"
 
 
 @dataclass(frozen=True)
@@ -23,10 +25,17 @@ class Fault:
     kind: str                       # "push", "drop" or "holes"
     at: float = -1.0                # push: seconds into the episode; it happens before the first tick from then on
     values: tuple[float, ...] = ()
+    after_parts: int = 0            # push@partN: once N parts are done (then `at` is unused)
 
     def spec(self) -> str:
         vals = ",".join(f"{v:g}" for v in self.values)
-        return f"push@{self.at:g}:{vals}" if self.kind == "push" else f"{self.kind}:{vals}"
+        if self.kind != "push":
+            return f"{self.kind}:{vals}"
+        return f"push@part{self.after_parts}:{vals}" if self.after_parts else f"push@{self.at:g}:{vals}"
+
+    def due(self, seconds: float, parts_done: int) -> bool:
+        """Whether a push happens before the next tick, `seconds` into the episode with `parts_done` parts done."""
+        return parts_done >= self.after_parts if self.after_parts else seconds >= self.at - 1e-9
 
 
 def parse_fault(text: str) -> Fault:
@@ -35,7 +44,13 @@ def parse_fault(text: str) -> Fault:
         if t.startswith("push@"):
             at, rest = t[5:].split(":", 1)
             vals = tuple(float(v) for v in rest.split(","))
-            if len(vals) not in (2, 3) or not float(at) >= 0:
+            if len(vals) not in (2, 3):
+                raise ValueError
+            if at.startswith("part"):
+                if int(at[4:]) < 1:
+                    raise ValueError
+                return Fault("push", values=vals, after_parts=int(at[4:]))
+            if not float(at) >= 0:
                 raise ValueError
             return Fault("push", float(at), vals)
         kind, rest = t.split(":", 1)

@@ -81,6 +81,14 @@ def test_a_push_is_applied_at_its_time_and_logged(small_bank):
     assert r["ticks"] == 4 and r["sim_seconds"] >= 4 * 0.05
 
 
+def test_a_push_after_a_part_comes_once_that_part_is_done(small_bank):
+    r = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=0, max_ticks=400,
+                                  faults=[parse_fault("push@part1:0.02,0.0")]))
+    done = [e["tick"] for e in r["parts"] if e["event"] == "part_done"]
+    push = [e for e in r["events"] if e["event"] == "fault"]
+    assert done and push == [{"tick": done[0] + 1, "event": "fault", "fault": "push@part1:0.02,0"}]
+
+
 def test_wrong_task_bank_and_bad_goal_size_are_clear_errors(small_bank):
     with pytest.raises(CompservoError, match="is a shape_sort bank but the tree's task is pick_and_place"):
         run_episode(EpisodeConfig("pick_and_place", bank=small_bank))
@@ -107,7 +115,8 @@ def test_push_moves_the_target_shape_on_the_table(sim_env):
     assert abs(after[2, 3] - before[2, 3]) < 2e-3              # settled back onto the table
 
 
-@pytest.mark.parametrize("text", ["push@x:1,2", "push@3:1", "drop:2", "holes:0.5,-1", "wobble:1"])
+@pytest.mark.parametrize("text", ["push@x:1,2", "push@3:1", "push@part0:1,2", "push@partx:1,2", "drop:2",
+                                  "holes:0.5,-1", "wobble:1"])
 def test_bad_fault_specs_are_rejected(text):
     with pytest.raises(CompservoError, match="bad fault"):
         parse_fault(text)
