@@ -102,3 +102,13 @@ def test_the_real_ur_rtde_library_without_a_controller_fails_in_one_line():
         connect_arm(load_cell("ur3-real").with_host("127.0.0.1"))
     assert time.monotonic() - t0 < 5.0
     assert rtde_receive is not None
+
+
+def test_run_on_robot_runs_a_tree_on_a_robot_without_a_scene(ur3_scene):
+    from executive.episode import run_on_robot
+    robot = standin_robot(ur3_scene.robot, load_cell("ur3-real"))
+    r = run_on_robot("shape_sort", robot, bank_for_tests("shape_sort", "ur3", 3))
+    assert r["tree_status"] == "SUCCESS", r["failure_reason"]
+    assert r["robot"] == "ur3-real" and r["ticks"] > 0 and r["robot_seconds"] > 0
+    assert [p["event"] for p in r["parts"]] == ["part_done"] * 3
+    assert ur3_scene.stages()["success"]               # the scene's own check, which run_on_robot never reads
