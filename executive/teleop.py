@@ -84,12 +84,9 @@ class TeleopRecorder:
         r = self.rows
         r["tcp"].append(obs_T)
         r["grip"].append(self.robot.gripper_opening())
-        r["q"].append(self._joints())
+        r["q"].append(np.asarray(self.robot.joint_positions(), dtype=float))
         r["goal"].append(self.goal.copy())
         r["cmd"].append(self.gripper_cmd)
-
-    def _joints(self) -> np.ndarray:
-        return np.asarray(self.robot.joint_state()[0], dtype=float)
 
     def _jog(self, s: MouseState) -> None:
         lim = self.limits

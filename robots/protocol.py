@@ -71,6 +71,9 @@ class Robot(Protocol):
     def gripper_opening(self) -> float:
         """Metres between the finger pads, from proprioception alone (no camera frame)."""
 
+    def joint_positions(self) -> np.ndarray:
+        """Joint angles (radians), from proprioception alone (no camera frame)."""
+
     def now(self) -> float:
         """Seconds on the robot's clock (simulated time in the simulator): what timeouts count."""
 

@@ -78,6 +78,9 @@ class URRobot(BlockingMotion):
     def tcp_pose(self) -> np.ndarray:
         return self.kin.fk(self.joint_state()[0])
 
+    def joint_positions(self) -> np.ndarray:
+        return self.joint_state()[0]
+
     def gripper_opening(self) -> float:
         return float(self.gripper.opening_m())
 

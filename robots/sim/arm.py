@@ -91,6 +91,9 @@ class SimRobot(BlockingMotion):
     def tcp_pose(self) -> np.ndarray:
         return self.kin.fk(self.joint_state()[0])
 
+    def joint_positions(self) -> np.ndarray:
+        return self.joint_state()[0]
+
     def link_pose(self, link: int) -> np.ndarray:
         s = p.getLinkState(self.body, link, computeForwardKinematics=True, physicsClientId=self.client)
         T = np.eye(4)
