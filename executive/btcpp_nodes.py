@@ -174,6 +174,14 @@ class Parallel(PortsMixin, py_trees.composites.Composite, register=False):
         super().stop(new_status)
 
 
+def _start_clock(node, port: str) -> tuple[float, float]:
+    """(now, the port's duration in seconds) on the robot's clock, when a Timeout, Delay or Sleep starts."""
+    msec = node.get_input(port)
+    if msec < 0:
+        raise CompservoError(f"{type(node).__name__} '{node.name}': {port} must be >= 0, got {msec}")
+    return node.ctx.robot.now(), msec / 1000.0
+
+
 class Timeout(PortsMixin, py_trees.decorators.Decorator, register=False):
     """FAILURE, halting the child, when it still runs `msec` milliseconds after it started, on the robot's clock
     (simulated time in the simulator: a timeout means the same in every run of an episode)."""
@@ -186,10 +194,7 @@ class Timeout(PortsMixin, py_trees.decorators.Decorator, register=False):
         self.ctx, self.started, self.limit = context, 0.0, 0.0
 
     def initialise(self) -> None:
-        msec = self.get_input("msec")
-        if msec < 0:
-            raise CompservoError(f"Timeout '{self.name}': msec must be >= 0, got {msec}")
-        self.started, self.limit = self.ctx.robot.now(), msec / 1000.0
+        self.started, self.limit = _start_clock(self, "msec")
 
     def update(self) -> Status:
         status = self.decorated.status
@@ -212,10 +217,7 @@ class Delay(PortsMixin, py_trees.decorators.Decorator, register=False):
         self.ctx, self.started, self.delay = context, 0.0, 0.0
 
     def initialise(self) -> None:
-        msec = self.get_input("delay_msec")
-        if msec < 0:
-            raise CompservoError(f"Delay '{self.name}': delay_msec must be >= 0, got {msec}")
-        self.started, self.delay = self.ctx.robot.now(), msec / 1000.0
+        self.started, self.delay = _start_clock(self, "delay_msec")
 
     def tick(self):
         # Decorator.tick ticks the child first; during the delay the child must not be ticked at all.
@@ -249,10 +251,7 @@ class Sleep(PortsMixin, py_trees.behaviour.Behaviour, register=False):
         self.ctx, self.started, self.duration = context, 0.0, 0.0
 
     def initialise(self) -> None:
-        msec = self.get_input("msec")
-        if msec < 0:
-            raise CompservoError(f"Sleep '{self.name}': msec must be >= 0, got {msec}")
-        self.started, self.duration = self.ctx.robot.now(), msec / 1000.0
+        self.started, self.duration = _start_clock(self, "msec")
 
     def update(self) -> Status:
         return Status.SUCCESS if self.ctx.robot.now() - self.started >= self.duration - 1e-9 else Status.RUNNING

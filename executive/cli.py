@@ -437,6 +437,7 @@ def cmd_teleop(args) -> int:
     from executive.recording import default_bank_dir, note_recording, software_version
     from executive.teleop import PySpaceMouse, ScriptedSpaceMouse, TeleopRecorder, depth_masker, sim_masker
     from skills.memory import Bank
+    from skills.memory.demo_file import validate_demo_file
 
     if args.task not in TASKS:
         raise CompservoError(f"unknown task '{args.task}'; choose one of: {', '.join(TASKS)}")
@@ -474,9 +475,10 @@ def cmd_teleop(args) -> int:
             env.close()
         else:
             robot.close()
-    bad = [r for r in bank.validate() if r[0] == demo_id and not r[1]]
-    if bad:
-        raise CompservoError(f"the recorded demo does not validate: {bad[0][2]}")
+    try:
+        validate_demo_file(bank.path(demo_id))
+    except CompservoError as e:
+        raise CompservoError(f"the recorded demo does not validate: {e}") from None
     payload = {"bank": str(out), "demo": demo_id, "frames": len(demo.tcp_poses), "keyframes": len(demo.keyframes)}
     _emit(args, payload, [f"recorded {demo_id} ({len(demo.tcp_poses)} frames, {len(demo.keyframes)} keyframes) "
                           f"into {out}"])

@@ -304,6 +304,8 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
         t0 = env.robot.now()
 
         def before(tick: int) -> None:
+            if not pushes:
+                return
             done = sum(e["event"] == "part_done" for e in ctx.events)
             for f in [f for f in pushes if f.due(env.robot.now() - t0, done)]:
                 pushes.remove(f)

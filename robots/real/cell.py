@@ -12,7 +12,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from robots.calibration import calibration_file
+from robots.calibration import calibration_file, pose
 from robots.config import DATA_DIR, RobotSpec, load_robot_spec, pose_from_xyz_rpy
 from robots.errors import CompservoError
 
@@ -82,7 +82,5 @@ def pose_vector(T: np.ndarray) -> list[float]:
 
 
 def pose_matrix(v) -> np.ndarray:
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(np.asarray(v[3:6], dtype=float)).as_matrix()
-    T[:3, 3] = np.asarray(v[:3], dtype=float)
-    return T
+    """The 4x4 of a UR pose vector."""
+    return pose(v[3:6], np.asarray(v[:3], dtype=float))

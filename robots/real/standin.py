@@ -8,12 +8,11 @@ stop can be triggered mid-move, as `RTDEControlInterface.triggerProtectiveStop()
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from robots.real.cell import RealCellSpec, pose_matrix, pose_vector
 from robots.real.realsense import StampedFrame
+from robots.real.robotiq import GripperState
 from robots.sim.arm import SimRobot
 from robots.smoothing import Limits
 
@@ -115,14 +114,6 @@ class SimReceive:
         pass
 
 
-@dataclass
-class SimGripperState:
-    moving: bool
-    object_held: bool
-    opening_m: float
-    fault: str = ""
-
-
 class SimGripper:
     """The simulated gripper as robots/real/robotiq.py's gripper answers."""
 
@@ -133,9 +124,9 @@ class SimGripper:
     def start(self, close: bool) -> None:
         self.robot.start_gripper(close)
 
-    def state(self) -> SimGripperState:
+    def state(self) -> GripperState:
         opening = self.robot.gripper_opening()
-        return SimGripperState(self.robot.gripper_moving, 0.004 < opening < 0.9 * self.max_opening_m, opening)
+        return GripperState(self.robot.gripper_moving, 0.004 < opening < 0.9 * self.max_opening_m, opening)
 
     def stop(self) -> None:
         self.robot.stop()
