@@ -102,8 +102,8 @@ def ensure_default_bank(task: str, robot: str, progress_factory=None,
     """$COMPSERVO_HOME/banks/PROFILE/TASK_ROBOT, recording DEFAULT_BANK_DEMOS expert demos first when it is missing.
 
     `every_shape` (scenes of several objects): TASK_ROBOT_shapes, DEFAULT_BANK_DEMOS demos of each shape (one shape
-    on the table, as a demonstration is taken; pick and place puts each on its own spot, next to the ones placed
-    before it: robots.sim.scenes.demo_scene), so a tree can plan for, and look for, any shape.
+    on the table, as a demonstration is taken; pick and place puts each on its own spot of the surface:
+    robots.sim.scenes.demo_scene), so a tree can plan for, and look for, any shape.
     """
     from executive.recording import default_bank_dir, record_bank
     folder = default_bank_dir(task, robot, realism, every_shape)

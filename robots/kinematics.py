@@ -98,6 +98,15 @@ class Kinematics:
         pin.framesForwardKinematics(self.model, self.data, q)
         return IKResult(q, False, *self._errors(self.data.oMf[self.tcp_id], oMgoal), max_iterations)
 
+    def ik_here_or_from_home(self, T_goal: np.ndarray, q_now: np.ndarray, q_home: np.ndarray, **kwargs) -> IKResult:
+        """IK from the current joints; when that fails, once more from the home posture.
+
+        The solver is local: from the current joints a goal turned the other way round can drive a wrist joint
+        into its limit (the iiwa's last joint, +-175 deg) and stall there, while from home it is reached the other
+        way. The first solution is kept whenever it exists, so the arm never swings round when it need not."""
+        res = self.ik(T_goal, q_now, **kwargs)
+        return res if res.success else self.ik(T_goal, q_home, **kwargs)
+
     @staticmethod
     def _errors(oMf: pin.SE3, oMgoal: pin.SE3) -> tuple[float, float]:
         """Euclidean TCP distance (m) and rotation angle (rad) between the reached and the goal pose."""

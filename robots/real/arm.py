@@ -103,7 +103,7 @@ class URRobot(BlockingMotion):
                            f"{self.cell.workspace_max.tolist()}")
             return True                       # nothing moves; the motion ends at once with the reason
         q_now = self.joint_state()[0]
-        res = self.kin.ik(T_world_tcp, q_now)
+        res = self.kin.ik_here_or_from_home(T_world_tcp, q_now, self.spec.home)
         if not res.success:
             return False
         self._error = ""

@@ -156,7 +156,7 @@ class SimRobot(BlockingMotion):
     def solve_ik(self, T_world_tcp: np.ndarray, q_start: np.ndarray | None = None):
         q0 = self.command.q if q_start is None else q_start
         posture = dict(q_posture=self.spec.home, posture_gain=0.05) if self.spec.dof > 6 else {}
-        return self.kin.ik(T_world_tcp, q0, **posture)
+        return self.kin.ik_here_or_from_home(T_world_tcp, q0, self.spec.home, **posture)
 
     def start_move(self, T_world_tcp: np.ndarray, linear: bool = False) -> bool:
         # The arm lands within its repeatability of the goal; the pose the method reads back is the measured one.

@@ -58,6 +58,8 @@ class ScriptedExpert:
 
     def __init__(self, env: TaskEnv):
         self.env = env
+        self._home_yaw = 0.0
+        self._release_yaw: float | None = None    # TCP yaw at release, with place spots (chosen once)
 
     def camera_over(self, xy, height: float, yaw: float) -> np.ndarray:
         """TCP pose at `height` whose camera looks straight down at `xy` (the camera sits beside the tool)."""
@@ -76,7 +78,7 @@ class ScriptedExpert:
         env = self.env
         spec = get_shape(env.truth.target)
         home = env.robot.tcp_pose()
-        home_yaw = tcp_yaw(home)
+        home_yaw = self._home_yaw = tcp_yaw(home)
         # Not servoed: from the home view the shape is a few dozen pixels wide; locate_high is the first servo target.
         yield Waypoint("start", "skip", tcp_pose=None)
         T_obj = env.object_pose()
@@ -117,7 +119,39 @@ class ScriptedExpert:
         T_goal_obj = self._object_goal(spec, T_obj)
         T = tool_down([0, 0, 0], tcp_yaw(T_tcp) + _wrap(yaw_of(T_goal_obj) - yaw_of(T_obj)))
         T[:3, 3] = T_goal_obj[:3, 3] - T[:3, :3] @ T_tcp_obj[:3, 3]
+        if env.config.place_spots:
+            T = self._facing_the_surface(T, T_tcp_obj)
         return T
+
+    def _facing_the_surface(self, T_release: np.ndarray, T_tcp_obj: np.ndarray) -> np.ndarray:
+        """The release pose turned about the spot so that the wrist camera, which sits beside the tool, looks
+        towards the surface's centre from above the spot.
+
+        Pick and place leaves the placed shape's yaw free. A spot off the centre with the camera turned away
+        from the surface shows little of it above the spot, and the held shape hides most of that; a person
+        turns the wrist to keep the place in view. The turn is chosen once, among those the arm can reach from
+        the lift (IK from its joints), nearest the centre first, and kept for the place itself. Like the grasp
+        yaw, the release yaw stays within a quarter turn of the home yaw: an arm that grasped at any yaw then
+        reaches it by the shorter way round without running into a wrist limit (the iiwa's last joint)."""
+        env = self.env
+        if self._release_yaw is None:
+            centre = env.truth.T_world_fixture[:2, 3]
+            T_over = T_release.copy()
+            T_over[2, 3] += OVER_TARGET_CLEARANCE
+            candidates = []
+            for turn in np.linspace(-np.pi, np.pi, 24, endpoint=False):
+                if abs(_wrap(tcp_yaw(T_release) + turn - self._home_yaw)) > np.pi / 2:
+                    continue
+                T = _turned(T_over, T_tcp_obj, turn)
+                cam = (T @ env.spec_robot.camera.T_tcp_cam)[:2, 3]
+                candidates.append((float(np.linalg.norm(cam - centre)), abs(turn), turn))
+            for _, _, turn in sorted(candidates):
+                if env.robot.solve_ik(_turned(T_over, T_tcp_obj, turn)).success:
+                    break
+            else:
+                turn = 0.0
+            self._release_yaw = tcp_yaw(T_release) + turn
+        return _turned(T_release, T_tcp_obj, _wrap(self._release_yaw - tcp_yaw(T_release)))
 
     @property
     def fixture_label(self) -> str:
@@ -138,6 +172,14 @@ class ScriptedExpert:
         z = env.truth.surface_top_z + PLACE_GAP + spec.height / 2
         spot = T_s @ np.array([*(PLACE_SPOTS[spec.name] if env.config.place_spots else (0.0, 0.0)), 0.0, 1.0])
         return yaw_pose([spot[0], spot[1], z], yaw_of(T_world_obj_now))
+
+
+def _turned(T_world_tcp: np.ndarray, T_tcp_obj: np.ndarray, turn: float) -> np.ndarray:
+    """The TCP pose turned by `turn` about the vertical through the held object (the object stays put)."""
+    T_obj = T_world_tcp @ T_tcp_obj
+    R = yaw_pose([0.0, 0.0, 0.0], turn)
+    R[:2, 3] = T_obj[:2, 3] - R[:2, :2] @ T_obj[:2, 3]
+    return R @ T_world_tcp
 
 
 def run_expert(env: TaskEnv, on_waypoint: Callable[[Waypoint, dict], None] | None = None,

@@ -193,6 +193,25 @@ def test_ik_with_posture_keeps_the_tcp_exact():
         assert dp <= 1e-4 and dr <= 1e-3
 
 
+def test_ik_restarts_from_home_when_the_wrist_runs_into_its_limit():
+    """A case met in pick and place: the iiwa lifted a shape with its last joint at 100 deg and is to carry it
+    over the surface with the tool turned about 150 deg. From there the local solver drives that joint into its
+    limit and stalls; from home it reaches the goal. A goal the current joints reach is solved from them."""
+    from robots.sim.experts import tool_down
+    kin = Kinematics(load_robot_spec("iiwa"))
+    q_now = np.array([0.41, 0.65, -0.49, -1.92, 0.47, 0.69, 1.75])
+    T_goal = tool_down([0.53, 0.205, 0.168], np.deg2rad(-91.9))
+    stalled = kin.ik(T_goal, q_now)
+    assert not stalled.success and stalled.q[6] == pytest.approx(kin.upper[6])
+    res = kin.ik_here_or_from_home(T_goal, q_now, kin.spec.home)
+    assert res.success
+    dp, dr = _pose_errors(kin.fk(res.q), T_goal)
+    assert dp <= 1e-4 and dr <= 1e-3
+    near = kin.fk(q_now)
+    near[:3, 3] += [0.02, 0.0, -0.02]
+    assert np.allclose(kin.ik_here_or_from_home(near, q_now, kin.spec.home).q, kin.ik(near, q_now).q)
+
+
 def test_ik_far_outside_reach_fails_cleanly(kin):
     q0 = kin.spec.home
     T_goal = kin.fk(q0)
