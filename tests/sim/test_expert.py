@@ -44,3 +44,34 @@ def test_expert_succeeds_on_hard_yaw(task, robot):
             assert env.robot.gripper_opening() > 0.5 * env.spec_robot.gripper.max_opening
     finally:
         env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ("iiwa", "ur3"))
+def test_expert_turns_the_camera_towards_the_surface_above_a_spot(robot):
+    """Pick and place with place spots: above the oval's spot (off the surface's centre) the wrist camera looks
+    towards the centre, nearer it than at the grasp's yaw, the place move goes straight
+    down, and the oval ends on its spot."""
+    from robots.sim.scenes import PLACE_SPOTS
+    env = make_env("pick_and_place", robot, target_object="oval", place_spots=True)
+    try:
+        for seed in SEEDS:
+            env.reset(seed=seed)
+            poses = {}
+            info = run_expert(env, on_waypoint=lambda wp, inf: poses.__setitem__(wp.name, env.robot.tcp_pose()))
+            assert info["success"] is True, f"{robot} seed {seed}: failed at {info.get('failed_at')}"
+            centre = env.truth.T_world_fixture[:2, 3]
+            T_cam = env.spec_robot.camera.T_tcp_cam
+            camera_distance = lambda T: float(np.linalg.norm((T @ T_cam)[:2, 3] - centre))  # noqa: E731
+            T_over, T_lift = poses["over_target"], poses["lift"]
+            # The same spot held at the lift's yaw (no turn): the camera sits farther from the centre.
+            unturned = T_over.copy()
+            unturned[:3, :3] = T_lift[:3, :3]
+            # (Measured: 2-3.5 cm turned against 5-8 cm unturned on these seeds, both robots.)
+            assert camera_distance(T_over) < camera_distance(unturned) - 0.01
+            assert camera_distance(T_over) < 0.045, f"{robot} seed {seed}: camera {camera_distance(T_over):.3f} m away"
+            assert np.linalg.norm(poses["place"][:2, 3] - T_over[:2, 3]) < 0.005
+            local = np.linalg.inv(env.truth.T_world_fixture) @ env.object_pose("oval")
+            assert np.linalg.norm(local[:2, 3] - PLACE_SPOTS["oval"]) < 0.01
+    finally:
+        env.close()
