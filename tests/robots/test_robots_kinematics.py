@@ -197,10 +197,11 @@ def test_ik_restarts_from_home_when_the_wrist_runs_into_its_limit():
     """A case met in pick and place: the iiwa lifted a shape with its last joint at 100 deg and is to carry it
     over the surface with the tool turned about 150 deg. From there the local solver drives that joint into its
     limit and stalls; from home it reaches the goal. A goal the current joints reach is solved from them."""
-    from robots.sim.experts import tool_down
     kin = Kinematics(load_robot_spec("iiwa"))
     q_now = np.array([0.41, 0.65, -0.49, -1.92, 0.47, 0.69, 1.75])
-    T_goal = tool_down([0.53, 0.205, 0.168], np.deg2rad(-91.9))
+    T_goal = np.eye(4)                      # tool pointing down, turned to -91.9 deg about the vertical
+    T_goal[:3, :3] = Rotation.from_euler("z", -91.9, degrees=True).as_matrix() @ np.diag([1.0, -1.0, -1.0])
+    T_goal[:3, 3] = [0.53, 0.205, 0.168]
     stalled = kin.ik(T_goal, q_now)
     assert not stalled.success and stalled.q[6] == pytest.approx(kin.upper[6])
     res = kin.ik_here_or_from_home(T_goal, q_now, kin.spec.home)

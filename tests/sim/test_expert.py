@@ -50,8 +50,8 @@ def test_expert_succeeds_on_hard_yaw(task, robot):
 @pytest.mark.parametrize("robot", ("iiwa", "ur3"))
 def test_expert_turns_the_camera_towards_the_surface_above_a_spot(robot):
     """Pick and place with place spots: above the oval's spot (off the surface's centre) the wrist camera looks
-    towards the centre, nearer it than at the grasp's yaw, the place move goes straight
-    down, and the oval ends on its spot."""
+    towards the centre, nearer it than at the grasp's yaw; the place move goes straight down, and the oval ends
+    on its spot."""
     from robots.sim.scenes import PLACE_SPOTS
     env = make_env("pick_and_place", robot, target_object="oval", place_spots=True)
     try:
