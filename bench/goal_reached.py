@@ -1,14 +1,16 @@
-"""GoalReached on development scenes: does "the shape lies on the table as the demos start" separate an unsorted
-shape from a sorted one, from the home view?
+"""GoalReached on development scenes: does "the shape lies on the table as the demos start" separate a shape
+still on the table from one that is done (sorted, or placed on the surface), from the home view?
 
-    python bench/goal_reached.py [--scenes 40] [--first-seed 7200] [--robot iiwa] [--threshold T]
+    python bench/goal_reached.py [--task shape_sort|pick_and_place] [--scenes 40] [--first-seed 7200]
+                                 [--robot iiwa] [--threshold T]
 
-Each scene is a realistic-world shape-sort scene with the trapeze and the oval on the table and the robot at home.
-In every scene one of the two (alternating) is put into its hole in the sorter, as a sorted shape ends (simulator
-truth sets up the scene; the condition never reads it), and GoalReached(goal=bank:SHAPE:start) is asked for both
-shapes: it should fail for the sorted one and succeed for the one still on the table. The goals are the default
-multi-object bank's demos ($COMPSERVO_HOME, recorded on first use). Writes docs/results/goal_reached.json: every
-score, the accuracy at the threshold (default: GoalReached's), the score ranges of both classes, the commit.
+Each scene is a realistic-world scene of the task with the trapeze and the oval on the table and the robot at home.
+In every scene one of the two (alternating) is made done, as a done shape ends: put into its hole in the sorter,
+or on its spot of the surface (simulator truth sets up the scene; the condition never reads it). GoalReached(goal=
+bank:SHAPE:start) is asked for both shapes: it should fail for the done one and succeed for the one still on the
+table. The goals are the task's default multi-object bank's demos ($COMPSERVO_HOME, recorded on first use). Writes
+docs/results/goal_reached.json (shape sort) or goal_reached_pick_and_place.json: every score, the accuracy at the
+threshold (default: GoalReached's), the score ranges of both classes, the commit.
 """
 import argparse
 import json
@@ -34,27 +36,31 @@ OBJECTS = ("trapeze", "oval")
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--task", default="shape_sort", choices=("shape_sort", "pick_and_place"))
     ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--first-seed", type=int, default=7200)
     ap.add_argument("--robot", default="iiwa")
     ap.add_argument("--threshold", type=float, default=GOAL_REACHED_THRESHOLD)
     ap.add_argument("--similarity", default="keypoints", help="GoalReached's measure: keypoints (default), fs, vinn")
-    ap.add_argument("--out", default="docs/results/goal_reached.json")
+    ap.add_argument("--out", default=None, help="default: docs/results/goal_reached[_pick_and_place].json")
     args = ap.parse_args()
+    out_path = args.out or ("docs/results/goal_reached.json" if args.task == "shape_sort"
+                            else f"docs/results/goal_reached_{args.task}.json")
     check(args.first_seed, "development")
     check(args.first_seed + args.scenes - 1, "development")
-    bank_dir = ensure_default_bank("shape_sort", args.robot, every_shape=True)
-    demos = open_bank(bank_dir, "shape_sort", args.robot)
-    graphs = GraphCache(demos, bank_dir, "shape_sort")
+    bank_dir = ensure_default_bank(args.task, args.robot, every_shape=True)
+    demos = open_bank(bank_dir, args.task, args.robot)
+    graphs = GraphCache(demos, bank_dir, args.task)
+    spots = {"place_spots": True} if args.task == "pick_and_place" else {}
     rows = []
     with single_thread():
         for i in range(args.scenes):
             seed = args.first_seed + i
-            env = make_env("shape_sort", args.robot, objects=OBJECTS, target_object="all")
+            env = make_env(args.task, args.robot, objects=OBJECTS, target_object="all", **spots)
             try:
                 env.reset(seed=seed)
                 sorted_shape = OBJECTS[i % 2]
-                env.drop_into_hole(sorted_shape)
+                (env.drop_into_hole if args.task == "shape_sort" else env.put_on_spot)(sorted_shape)
                 ctx = SkillContext(robot=env.robot, demos=demos, flow=make_flow("dis"), make_graph=graphs,
                                    similarity=graphs.similarity)
                 for shape in OBJECTS:
@@ -64,23 +70,23 @@ def main() -> None:
                     score = node.get_last_output("score")
                     rows.append({"seed": seed, "shape": shape, "on_table": shape != sorted_shape,
                                  "score": round(score, 4), "reached": node.status is Status.SUCCESS})
-                    print(seed, shape, "on table" if shape != sorted_shape else "sorted", round(score, 3), flush=True)
+                    print(seed, shape, "on table" if shape != sorted_shape else "done", round(score, 3), flush=True)
             finally:
                 env.close()
     on = [r["score"] for r in rows if r["on_table"]]
     off = [r["score"] for r in rows if not r["on_table"]]
     correct = sum(r["reached"] == r["on_table"] for r in rows)
-    out = {"machine": machine(), **provenance(), "robot": args.robot, "realism": "realistic",
+    out = {"machine": machine(), **provenance(), "task": args.task, "robot": args.robot, "realism": "realistic",
            "similarity": args.similarity,
            "first_seed": args.first_seed, "scenes": args.scenes, "threshold": args.threshold,
            "accuracy": round(correct / len(rows), 4), "checks": len(rows), "correct": correct,
            "on_table_scores": {"min": min(on), "median": float(np.median(on)), "max": max(on)},
            "sorted_scores": {"min": min(off), "median": float(np.median(off)), "max": max(off)},
            "rows": rows}
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(out, indent=1))
+    Path(out_path).parent.mkdir(parents=True, exist_ok=True)
+    Path(out_path).write_text(json.dumps(out, indent=1))
     print(f"accuracy {correct}/{len(rows)} at threshold {args.threshold}; on the table {out['on_table_scores']}, "
-          f"sorted {out['sorted_scores']}; wrote {args.out}")
+          f"done {out['sorted_scores']}; wrote {out_path}")
 
 
 if __name__ == "__main__":

@@ -445,6 +445,18 @@ class PickAndPlaceEnv(TaskEnv):
     def __init__(self, config: SceneConfig | None = None, gui: bool = False, **overrides):
         super().__init__(replace(config or SceneConfig(), task="pick_and_place"), gui=gui, **overrides)
 
+    def put_on_spot(self, name: str | None = None) -> None:
+        """Put a shape on the surface, on its spot with place_spots (else the centre), let go of: a placed shape
+        (scene set-up for tests, benches)."""
+        name = name or self.truth.target
+        spot = PLACE_SPOTS[name] if self.config.place_spots else (0.0, 0.0)
+        T = self.truth.T_world_fixture @ yaw_pose([spot[0], spot[1], 0.0], 0.0)
+        z = self.truth.surface_top_z + get_shape(name).height / 2 + 1e-4
+        p.resetBasePositionAndOrientation(self.truth.object_ids[name], [T[0, 3], T[1, 3], z],
+                                          p.getQuaternionFromEuler([0.0, 0.0, yaw_of(T)]),
+                                          physicsClientId=self.world.client)
+        self.robot.advance(0.5)
+
     def object_stages(self, name: str) -> dict:
         T = self.object_pose(name)
         local = np.linalg.inv(self.truth.T_world_fixture) @ T

@@ -289,6 +289,22 @@ def test_a_scene_of_several_targets_is_done_when_every_one_is():
         env.close()
 
 
+def test_shapes_put_on_their_spots_are_placed():
+    env = make_env("pick_and_place", "iiwa", objects=("trapeze", "oval"), target_object="all", place_spots=True,
+                   realism="ideal")
+    try:
+        env.reset(seed=3)
+        env.put_on_spot("trapeze")
+        assert env.stages()["objects"] == {"trapeze": True, "oval": False}
+        env.put_on_spot("oval")
+        assert env.stages()["success"] is True
+        local = {n: (np.linalg.inv(env.truth.T_world_fixture) @ env.object_pose(n))[:2, 3] for n in env.targets}
+        for n in env.targets:
+            assert np.allclose(local[n], PLACE_SPOTS[n], atol=2e-3)
+    finally:
+        env.close()
+
+
 def test_more_objects_than_fit_and_repeated_shapes_are_clear_errors():
     env = make_env("shape_sort", "iiwa", objects=("trapeze", "oval", "semicircle"), target_object="all",
                    min_object_distance=0.3, realism="ideal")
