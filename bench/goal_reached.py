@@ -59,8 +59,8 @@ def main() -> None:
             env = make_env(args.task, args.robot, objects=OBJECTS, target_object="all", **spots)
             try:
                 env.reset(seed=seed)
-                sorted_shape = OBJECTS[i % 2]
-                (env.drop_into_hole if args.task == "shape_sort" else env.put_on_spot)(sorted_shape)
+                done_shape = OBJECTS[i % 2]
+                (env.drop_into_hole if args.task == "shape_sort" else env.put_on_spot)(done_shape)
                 ctx = SkillContext(robot=env.robot, demos=demos, flow=make_flow("dis"), make_graph=graphs,
                                    similarity=graphs.similarity)
                 for shape in OBJECTS:
@@ -68,9 +68,9 @@ def main() -> None:
                                         threshold=args.threshold)
                     node.tick_once()
                     score = node.get_last_output("score")
-                    rows.append({"seed": seed, "shape": shape, "on_table": shape != sorted_shape,
+                    rows.append({"seed": seed, "shape": shape, "on_table": shape != done_shape,
                                  "score": round(score, 4), "reached": node.status is Status.SUCCESS})
-                    print(seed, shape, "on table" if shape != sorted_shape else "done", round(score, 3), flush=True)
+                    print(seed, shape, "on table" if shape != done_shape else "done", round(score, 3), flush=True)
             finally:
                 env.close()
     on = [r["score"] for r in rows if r["on_table"]]
