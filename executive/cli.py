@@ -996,7 +996,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "POSES views of it and fit the camera mount T_tcp_cam (and the intrinsics); "
                                    "print it with its error against the simulator's true mount, and the nominal "
                                    "mount's error beside it.")
-    p.add_argument("--robot", default="ur3", help=f"robot: {' or '.join(ROBOTS)} (default: ur3)")
+    p.add_argument("--robot", default="ur3", help=f"robot: {', '.join(ROBOTS + REAL_ROBOTS)} (default: ur3; "
+                                                  f"ur3-real: the real cell, with --host and --board-at)")
     p.add_argument("--poses", type=int, default=DEFAULT_POSES, help=f"viewpoints (default: {DEFAULT_POSES})")
     p.add_argument("--host", default=None, help="ur3-real: the UR controller (default: robots/data/ur3_real.yaml)")
     p.add_argument("--board-at", default=None, metavar="X,Y[,YAW_DEG]",

@@ -225,6 +225,13 @@ def _wall_free(plan_event: dict) -> dict:
     return e
 
 
+def _split_events(events: list[dict]) -> dict:
+    """The run's events as a result has them: plans (without wall times), parts, and the rest."""
+    return {"plans": [_wall_free(e) for e in events if e["event"] in ("plan", "replan")],
+            "parts": [e for e in events if e["event"] in ("part_done", "part_failed")],
+            "events": [e for e in events if e["event"] not in ("plan", "replan", "part_done", "part_failed")]}
+
+
 def tick_tree(tree: py_trees.trees.BehaviourTree, ctx: SkillContext, robot, max_ticks: int,
               before: Callable[[int], None] | None = None, after: Callable[[int], None] | None = None
               ) -> tuple[int, Status]:
@@ -330,7 +337,6 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
         success = bool(final["success"])
         if status is Status.SUCCESS and not success:
             reason = "the tree finished but the task check failed"
-        events = ctx.events
         result = {
             "tree": str(path), "task": task, "robot": cfg.robot, "seed": cfg.seed, "bank": str(bank_dir),
             "demos": len(demos), "inputs": {**{k: v for k, v in declared.items() if k != "task"}, **cfg.inputs},
@@ -339,9 +345,7 @@ def run_episode(cfg: EpisodeConfig, on_tick: Callable[[py_trees.behaviour.Behavi
             "success": success, "objects": final["objects"], "tree_status": status.value,
             "failure_reason": "" if success else reason,
             "ticks": ticks, "sim_seconds": round(env.robot.now() - t0, 4),
-            "plans": [_wall_free(e) for e in events if e["event"] in ("plan", "replan")],
-            "parts": [e for e in events if e["event"] in ("part_done", "part_failed")],
-            "events": [e for e in events if e["event"] not in ("plan", "replan", "part_done", "part_failed")],
+            **_split_events(ctx.events),
             **tracker.result(success),
             "wall_seconds": round(time.perf_counter() - t_wall, 3),
             "wall_seconds_ticking": round(time.perf_counter() - t_start, 3),
@@ -385,12 +389,9 @@ def run_on_robot(tree: str | Path, robot, bank: str | Path, goal: CameraFrame | 
             bt.interrupt()                      # halts the running node: the arm stops
     reason = _failure_reason(root) if status is Status.FAILURE else \
         "" if status is Status.SUCCESS else f"tick budget of {max_ticks} spent"
-    events = ctx.events
     return {"tree": str(path), "task": task, "robot": robot.name, "bank": str(bank), "demos": len(demos),
             "inputs": {**{k: v for k, v in declared.items() if k != "task"}, **(inputs or {})},
             "goal": goal is not None, "tree_status": status.value, "failure_reason": reason, "ticks": ticks,
             "robot_seconds": round(robot.now() - t0, 3),
-            "plans": [_wall_free(e) for e in events if e["event"] in ("plan", "replan")],
-            "parts": [e for e in events if e["event"] in ("part_done", "part_failed")],
-            "events": [e for e in events if e["event"] not in ("plan", "replan", "part_done", "part_failed")],
+            **_split_events(ctx.events),
             "wall_seconds": round(time.perf_counter() - wall, 3)}

@@ -58,7 +58,6 @@ class ScriptedExpert:
 
     def __init__(self, env: TaskEnv):
         self.env = env
-        self._home_yaw = 0.0
         self._release_yaw: float | None = None    # TCP yaw at release, with place spots (chosen once)
 
     def camera_over(self, xy, height: float, yaw: float) -> np.ndarray:
@@ -78,7 +77,7 @@ class ScriptedExpert:
         env = self.env
         spec = get_shape(env.truth.target)
         home = env.robot.tcp_pose()
-        home_yaw = self._home_yaw = tcp_yaw(home)
+        home_yaw = tcp_yaw(home)
         # Not servoed: from the home view the shape is a few dozen pixels wide; locate_high is the first servo target.
         yield Waypoint("start", "skip", tcp_pose=None)
         T_obj = env.object_pose()
@@ -94,11 +93,11 @@ class ScriptedExpert:
         T_lift = T_grasp.copy()
         T_lift[2, 3] = LIFT_HEIGHT
         yield Waypoint("lift", "skip", tcp_pose=T_lift, linear=True, mask_label=self.fixture_label)
-        T_over = self._release_pose(spec)
+        T_over = self._release_pose(spec, home_yaw)
         T_over[2, 3] += OVER_TARGET_CLEARANCE
         yield Waypoint("over_target", "servo", tcp_pose=T_over, mask_label=self.fixture_label)
         # Measure the object in the hand again: it may have shifted while the arm turned.
-        T_ins = self._release_pose(spec)
+        T_ins = self._release_pose(spec, home_yaw)
         finish = "insert" if env.config.task == "shape_sort" else "place"
         yield Waypoint(finish, "servo", tcp_pose=T_ins, linear=True, mask_label=self.fixture_label)
         yield Waypoint("gripper_open", "skip", gripper_action="open", mask_label=self.fixture_label)
@@ -107,7 +106,7 @@ class ScriptedExpert:
         # The last frame shows the goal state: its mask covers the fixture and the shape put on (or in) it.
         yield Waypoint("retreat", "skip", tcp_pose=T_ret, linear=True, mask_label=f"{self.fixture_label}+target_shape")
 
-    def _release_pose(self, spec) -> np.ndarray:
+    def _release_pose(self, spec, home_yaw: float) -> np.ndarray:
         """TCP pose that puts the object, as it sits in the hand now, at its release pose.
 
         Roll and pitch of the tool stay pointing down; the hand-held offset is corrected in position and yaw.
@@ -120,10 +119,10 @@ class ScriptedExpert:
         T = tool_down([0, 0, 0], tcp_yaw(T_tcp) + _wrap(yaw_of(T_goal_obj) - yaw_of(T_obj)))
         T[:3, 3] = T_goal_obj[:3, 3] - T[:3, :3] @ T_tcp_obj[:3, 3]
         if env.config.place_spots:
-            T = self._facing_the_surface(T, T_tcp_obj)
+            T = self._facing_the_surface(T, T_tcp_obj, home_yaw)
         return T
 
-    def _facing_the_surface(self, T_release: np.ndarray, T_tcp_obj: np.ndarray) -> np.ndarray:
+    def _facing_the_surface(self, T_release: np.ndarray, T_tcp_obj: np.ndarray, home_yaw: float) -> np.ndarray:
         """The release pose turned about the spot so that the wrist camera, which sits beside the tool, looks
         towards the surface's centre from above the spot.
 
@@ -140,7 +139,7 @@ class ScriptedExpert:
             T_over[2, 3] += OVER_TARGET_CLEARANCE
             candidates = []
             for turn in np.linspace(-np.pi, np.pi, 24, endpoint=False):
-                if abs(_wrap(tcp_yaw(T_release) + turn - self._home_yaw)) > np.pi / 2:
+                if abs(_wrap(tcp_yaw(T_release) + turn - home_yaw)) > np.pi / 2:
                     continue
                 T = _turned(T_over, T_tcp_obj, turn)
                 cam = (T @ env.spec_robot.camera.T_tcp_cam)[:2, 3]

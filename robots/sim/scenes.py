@@ -68,7 +68,6 @@ class SceneConfig:
         load_robot_spec(self.robot)  # validates the robot name
         if len(set(self.objects)) != len(self.objects):
             raise CompservoError(f"objects {','.join(self.objects)}: each shape can be on the table once")
-
         if self.target_object == "all" and not self.objects:
             raise CompservoError("target_object 'all' needs the objects on the table (objects=...)")
         names = set(self.objects) | ({self.target_object} - {"random", "all"})
@@ -257,7 +256,6 @@ class TaskEnv(gym.Env):
         self.truth.target = target
         self.truth.object_ids = {n: self._add_shape(n, xy[i], float(yaws[i]), TEXTURE_SEEDS[n], i)
                                  for i, n in enumerate(names)}
-
 
     def _place_distractors(self) -> None:
         """The profile's clutter: small boxes and cylinders that no demo shows, clear of the shapes and the fixture."""
