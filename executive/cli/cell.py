@@ -18,6 +18,7 @@ from robots.real.drivers import connect_cell, doctor
 from robots.sim.calibration_board import board_on_table, calibrate_in_sim
 from robots.sim.profiles import bank_realism
 from robots.sim.scene_config import TASKS
+from robots.sim.scenes import DEMONSTRATION_RESET
 from robots.sim.scripted_mouse import ScriptedSpaceMouse, sim_masker
 from robots.sim.tasks import make_env
 from robots.spacemouse import PySpaceMouse
@@ -81,7 +82,7 @@ def cmd_teleop(args) -> int:
         mouse, masker, name = PySpaceMouse(), depth_masker(min_range=0.195), cell.arm.name
     else:
         env = make_env(args.task, args.robot, realism=checked_realism(args), target_object=args.target or "trapeze")
-        env.reset(seed=args.seed, options={"distractors": False})
+        env.reset(seed=args.seed, options=dict(DEMONSTRATION_RESET))
         robot, name = env.robot, args.robot
         mouse = ScriptedSpaceMouse(env) if args.scripted else PySpaceMouse()
         masker = sim_masker(env)

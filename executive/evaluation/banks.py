@@ -3,7 +3,8 @@ the selection benchmark's bank and the test banks all come from `bank_on_first_u
 $COMPSERVO_HOME/banks/PROFILE/ (one folder per realism profile, so a run never finds a bank of another world).
 
 A bank records the digest of the expert's code it was recorded with; when that code has changed since, the bank is
-recorded again, so that a default bank never keeps demonstrations the current expert would not make.
+recorded again, so that a default bank never keeps demonstrations the current expert would not make; so is a bank
+recorded under an older version of its realism profile (the profile's numbers changed).
 """
 from __future__ import annotations
 
@@ -48,8 +49,15 @@ def bank_on_first_use(folder: Path, task: str, robot: str, demos: int, seeds: in
     """
     folder = Path(folder)
     bank = Bank(folder)
-    if len(bank) and (bank.info() or {}).get("expert") != expert_digest():
+    info = bank.info() or {}
+    if len(bank) and info.get("expert") != expert_digest():
         log.warning("bank %s was recorded by another version of the scripted expert: recording it again", folder)
+        shutil.rmtree(folder)
+        bank = Bank(folder)
+    elif len(bank) and info.get("realism") != bank_realism(load_profile(realism)):
+        # The profile's numbers changed since (its folder is named after it): its world is not that bank's.
+        log.warning("bank %s was recorded under another version of realism profile '%s': recording it again",
+                    folder, load_profile(realism).name)
         shutil.rmtree(folder)
         bank = Bank(folder)
     # Shapes in name order, as the demo ids are given in recording order.

@@ -209,8 +209,9 @@ def bench_realism(robot: str = "iiwa", trials: int = 10, seed: int = 0, base: st
 
     Every level runs the same keyframe scene and the same random starts (same seed), so levels differ only in the
     factor. Lighting and camera offset change between recording the keyframe and servoing, as between a demo and
-    an episode: the light drawn again from the profile, the camera re-mounted. (A mount that stays put is invisible
-    to a servo that returns the camera to where the demo's was; one fixed light is what every episode has.)
+    an episode: the light drawn again from the profile, the camera re-mounted (on top of the base profile's own
+    re-mount between demos and episodes, which `realistic` does not have). (A mount that stays put is invisible to a
+    servo that returns the camera to where the demo's was; one fixed light is what every episode has.)
     """
     from executive.evaluation.servo_check import ServoCheckConfig, servo_check
     from robots.sim.profiles import load_profile

@@ -17,7 +17,7 @@ from robots.errors import CompservoError
 from robots.sim import experts
 from robots.sim.experts import Waypoint, run_expert
 from robots.sim.profiles import bank_realism
-from robots.sim.scenes import TaskEnv
+from robots.sim.scenes import DEMONSTRATION_RESET, TaskEnv
 from robots.sim.world import PHYSICS_HZ
 from skills.memory import Bank, Demonstration, recorder as demo_recorder
 from skills.memory.bank import note_recording
@@ -71,6 +71,7 @@ class _ExpertRecorder:
     def after(self, wp: Waypoint, info: dict) -> None:
         """A keyframe at the end of each waypoint: the state the method must reproduce there."""
         self.mask_label = wp.mask_label
+        self.robot.await_current_frame()      # the keyframe's image shows the pose it is recorded with
         if self.last_tick != self.env.world.ticks:
             self._frame()
         f, seg = self.robot.render()
@@ -82,9 +83,10 @@ def record_demo(env: TaskEnv, seed: int, control_rate_hz: float = CONTROL_RATE_H
                 frame_images: bool = False) -> tuple[Demonstration | None, dict]:
     """One expert run on the scene of `seed`; the demonstration if it succeeded, else None. Also the final info.
 
-    Demos are taken under the scene's realism profile (its camera, light and arm), on a table without distractors.
+    Demos are taken under the scene's realism profile (its camera, light and arm), on a table without distractors,
+    with the camera on the session's mount (an episode's may have been re-mounted since).
     """
-    env.reset(seed=seed, options={"distractors": False})
+    env.reset(seed=seed, options=dict(DEMONSTRATION_RESET))
     rec = _ExpertRecorder(env, control_rate_hz, frame_images)
     rec._frame()
     env.world.add_tick_listener(rec.on_tick)

@@ -3,6 +3,10 @@
 Record one keyframe looking down at the target shape, start the TCP from random offsets (up to ±4 cm per axis and
 ±15° yaw) and servo back to it from the wrist camera alone. The keyframe's recorded TCP pose is the ground truth
 (the scene is static), so errors are exact. The scene's segmentation is read once, for the demo-side mask.
+
+The keyframe is a demonstration and the servo an episode: the keyframe is recorded with the camera on the session's
+mount, and the camera is then re-mounted as the profile re-mounts it between demos and episodes (harsh; none in
+realistic), before any re-mount of the check's own.
 """
 from __future__ import annotations
 
@@ -38,8 +42,9 @@ class ServoCheckConfig:
     iterations: int = 30
     threshold: float = 0.0005         # loss (m) at which a trial counts as converged
     realism: str | RealismProfile = DEFAULT_PROFILE   # the world (robots/data/realism/)
-    # The camera taken off and put back between recording the keyframe and servoing (mm, deg; a fixed direction):
-    # the servo returns the camera, not the TCP, to the keyframe, so the TCP error is about this offset.
+    # The camera taken off and put back between recording the keyframe and servoing (mm, deg; a fixed direction), on
+    # top of the profile's own re-mount: the servo returns the camera, not the TCP, to the keyframe, so the TCP error
+    # is about this offset.
     remount_mm: float = 0.0
     remount_deg: float = 0.0
     # The light drawn again from the profile between keyframe and servo, as a demo and a live view are lit on two
@@ -73,6 +78,7 @@ def keyframe_above_target(env) -> tuple[DemoView, np.ndarray]:
     T_kf = ScriptedExpert(env).camera_over(T_obj[:2, 3], camera_z + env.spec_robot.camera.T_tcp_cam[2, 3],
                                            tcp_yaw(env.robot.tcp_pose()))
     env.robot.move_to(T_kf)
+    env.robot.await_current_frame()           # the keyframe's image shows the pose it is recorded with
     T_kf = env.robot.tcp_pose()
     frame, seg = env.robot.render()
     view = DemoView(frame.rgb, frame.depth, env.foreground_mask(seg, "target_shape"), frame.K, T_kf,
@@ -91,8 +97,10 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     trials = []
     t_start = time.perf_counter()
     try:
-        env.reset(seed=cfg.seed)
+        env.reset(seed=cfg.seed, options={"demonstration": True})
         view, T_kf = keyframe_above_target(env)
+        # From here an episode: the profile's re-mount since the demo, then the check's own.
+        env.realism.end_demonstration()
         if cfg.remount_mm or cfg.remount_deg:
             env.robot.remount_camera(remount_offset(cfg.remount_mm, cfg.remount_deg))
         if cfg.relight:

@@ -101,7 +101,9 @@ class ServoPart(PortsMixin, py_trees.behaviour.Behaviour):
     """Servo the plan's current part: frame alignment + sequence tracking, the arm moving across ticks.
 
     RUNNING while servoing; SUCCESS at the part's end (the plan moves on to its next part); FAILURE with the
-    reason on an exhausted keyframe budget or repeated fit failures (the part is marked failed in the plan).
+    reason on an exhausted keyframe budget, repeated fit failures or a grasp that closed on nothing (the part is
+    marked failed in the plan). The event of the part's end names the servo keyframes whose feed-forward goal was
+    not reachable, if any (`unreachable_feed_forward`).
     """
 
     INPUT_PORTS = {"plan": PORTS["plan"]}
@@ -158,6 +160,8 @@ class ServoPart(PortsMixin, py_trees.behaviour.Behaviour):
         outcome = {"node": self.name, "part": self.node.key, "skills": list(self.node.part.skills),
                    "layer": progress.layer, "steps": self.servo.steps, "ticks": self.ctx.tick - self.started_tick + 1,
                    "keyframe": report.keyframe_name}
+        if self.servo.unreachable_feed_forward:         # aligned to from where the arm was: worth a look
+            outcome["unreachable_feed_forward"] = list(self.servo.unreachable_feed_forward)
         if report.status is ServoStatus.SUCCESS:
             progress.completed.append(self.node.key)
             progress.layer += 1

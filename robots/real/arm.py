@@ -8,6 +8,12 @@ connection, ends the running motion with that reason (MotionState.error), which 
 a goal outside the data file's workspace box is refused the same way before anything moves. Nothing here waits
 for long: every call to the controller, the gripper and the camera has a time-out.
 
+A colour frame arrives 60-140 ms after it was captured (robots/data/realism/realistic.yaml, `colour.latency_s`), so
+`observe()` pairs a frame with the arm as it was at the frame's capture time: at rest, it waits for a frame captured
+after the last motion (arm or gripper) was seen to end, since an older one shows the arm where it was before; while
+a motion runs, it pairs the newest frame with the joints of its capture time from a short history sampled from
+RTDE (robots/real/pose_history.py). Capture times are on the camera's clock (`camera.now()`).
+
 `control` and `receive` are `rtde_control.RTDEControlInterface` and `rtde_receive.RTDEReceiveInterface` (or the
 simulator's stand-ins in robots/real/standin.py, same method names, units and pose convention); `clock` says
 what time is and lets it pass (`time.monotonic` / `time.sleep` on the cell).
@@ -19,10 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robots.errors import CompservoError
+from robots.errors import CameraError, CompservoError
 from robots.kinematics import Kinematics
 from robots.protocol import BlockingMotion, MotionState, Observation
 from robots.real.cell import RealCellSpec, pose_vector
+from robots.real.pose_history import PoseHistory
 
 
 @dataclass(frozen=True)
@@ -49,6 +56,8 @@ class URRobot(BlockingMotion):
         self._arm = ""              # "joint" or "linear" while a controller move runs
         self._gripper_moving = False
         self._error = ""            # why the last motion ended early
+        self._ended_at: float | None = None   # camera clock when a motion was last seen to have ended
+        self._poses = PoseHistory()
         self._call("setTcp", pose_vector(self.spec.T_flange_tcp))
 
     # --- the controller ------------------------------------------------------------------------------------------
@@ -72,8 +81,10 @@ class URRobot(BlockingMotion):
 
     # --- state ---------------------------------------------------------------------------------------------------
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
-        return (np.asarray(self._call("getActualQ", interface=self.receive), dtype=float),
-                np.asarray(self._call("getActualQd", interface=self.receive), dtype=float))
+        q = np.asarray(self._call("getActualQ", interface=self.receive), dtype=float)
+        dq = np.asarray(self._call("getActualQd", interface=self.receive), dtype=float)
+        self._poses.add(self.camera.now(), q, dq)
+        return q, dq
 
     def tcp_pose(self) -> np.ndarray:
         return self.kin.fk(self.joint_state()[0])
@@ -88,8 +99,18 @@ class URRobot(BlockingMotion):
         return self.clock.now()
 
     def observe(self) -> Observation:
-        stamped = self.camera.read()          # CameraError on a missing or stale frame: the servo sees it
-        q, dq = self.joint_state()
+        # CameraError on a missing or stale frame, or none captured after the motion in time: the servo sees it.
+        if self.motion_state().moving:
+            stamped = self.camera.read()
+            q, dq = self.joint_state()
+            then = None if stamped.captured_at is None else self._poses.at(stamped.captured_at)
+            if then is None:
+                raise CameraError(f"camera frame #{stamped.frame_number}: no joint state sampled at its capture "
+                                  f"time, so it cannot be paired with the moving arm")
+            q, dq = then
+        else:
+            stamped = self.camera.read(captured_after=self._ended_at)
+            q, dq = self.joint_state()
         f = stamped.frame
         return Observation(rgb=f.rgb, depth=f.depth, T_world_tcp=self.kin.fk(q), gripper_opening=self.gripper_opening(),
                            joint_positions=q, joint_velocities=dq, intrinsics=f.K.copy(),
@@ -136,6 +157,7 @@ class URRobot(BlockingMotion):
             if problem:
                 self._halt()
                 self._error = problem
+        was_moving = bool(self._arm or self._gripper_moving)
         if self._arm and self._call("getAsyncOperationProgress") < 0:
             self._arm = ""
         if self._gripper_moving:
@@ -144,7 +166,10 @@ class URRobot(BlockingMotion):
                 self._gripper_moving, self._error = False, f"gripper: {g.fault}"
             elif not g.moving:
                 self._gripper_moving = False
-        return MotionState(moving=bool(self._arm or self._gripper_moving), error=self._error)
+        moving = bool(self._arm or self._gripper_moving)
+        if was_moving and not moving:
+            self._ended_at = self.camera.now()    # it ended before this, so a frame captured after shows it done
+        return MotionState(moving=moving, error=self._error)
 
     def _halt(self) -> None:
         if self._arm:
@@ -154,13 +179,23 @@ class URRobot(BlockingMotion):
                 pass                          # the controller already stopped (or is gone): nothing to halt
         if self._gripper_moving:
             self.gripper.stop()
+        if self._arm or self._gripper_moving:
+            self._ended_at = self.camera.now()    # stopJ / stopL return once the arm has stopped
         self._arm, self._gripper_moving = "", False
 
     def stop(self) -> None:
         self._halt()
 
     def advance(self, seconds: float) -> None:
-        self.clock.sleep(seconds)
+        # In steps of one RTDE period, sampling the joints after each, for observe() to look a frame's pose up in.
+        end = self.clock.now() + seconds
+        period = 1.0 / self.cell.rtde_frequency_hz
+        while (left := end - self.clock.now()) > 1e-6:
+            self.clock.sleep(min(left, period))
+            try:
+                self.joint_state()
+            except CompservoError:
+                pass                          # a lost connection: the next motion_state() says so, and ends the motion
 
     def close(self) -> None:
         for target, name in ((self.control, "stopScript"), (self.control, "disconnect"),

@@ -11,6 +11,12 @@ in pyrealsense2 2.59 a software device added to a context with `add_to` is not l
 select one.)
 
 Pixel coordinates are librealsense's and OpenCV's alike: integer (u, v) is the centre of a pixel.
+
+Time: a colour frame reaches the host 60-140 ms after its exposure (robots/data/realism/realistic.yaml,
+`colour.latency_s`). Each frame says when it was captured on the host's clock (`StampedFrame.captured_at`, on the
+clock of `now()`): with global time on (the D400 default, turned on here where a sensor offers it) librealsense
+converts the camera's own clock to the host's; a stamp of the host's arrival time (no frame metadata) is moved back
+by the largest latency, so a frame is never taken for newer than it is. `read(captured_after=t)` skips older frames.
 """
 from __future__ import annotations
 
@@ -32,6 +38,8 @@ except ImportError:  # the `real` extra is optional: nothing in the simulator ne
 # The D435's recommended depth mode; its colour camera streams the same size, so depth aligns without resampling.
 D435_STREAM_SIZE = (848, 480)
 DEFAULT_TIMEOUT_S = 1.0
+# The most a colour frame lags its capture: the upper end of Intel's 100-140 ms (librealsense issue #1242).
+MAX_COLOUR_LATENCY_S = 0.14
 
 
 @dataclass(frozen=True)
@@ -101,6 +109,7 @@ class StampedFrame:
     frame: CameraFrame
     timestamp: float     # seconds: librealsense's colour frame timestamp (its domain is the device's)
     frame_number: int    # the colour frame's number
+    captured_at: float | None = None   # seconds on the camera's `now()` clock; None: unknown (the camera's own clock)
 
 
 class RealSenseCamera:
@@ -128,6 +137,12 @@ class RealSenseCamera:
         self._started: list = []
 
         sensors = list(self.device.query_sensors())
+        for sensor in sensors:
+            try:
+                if sensor.supports(rs.option.global_time_enabled):
+                    sensor.set_option(rs.option.global_time_enabled, 1.0)   # frames stamped on the host's clock
+            except RuntimeError:
+                pass            # left as it is: read(captured_after=...) says so if the stamps are the camera's own
         colour_index, colour_profile = _find_stream(self.name, sensors, rs.stream.color, rs.format.rgb8,
                                                     stream_size, fps)
         depth_index, depth_profile = _find_stream(self.name, sensors, rs.stream.depth, rs.format.z16,
@@ -178,29 +193,61 @@ class RealSenseCamera:
         """(H, W) of the frames `read()` returns."""
         return self.crop_resize.height, self.crop_resize.width
 
-    def read(self, timeout_s: float | None = None) -> StampedFrame:
-        """The next colour frame with its aligned depth; CameraError if none arrives in time or it is stale."""
+    @staticmethod
+    def now() -> float:
+        """Seconds on the clock of `captured_at`: the host's system clock, which librealsense's global and
+        system-time stamps are on."""
+        return time.time()
+
+    def read(self, timeout_s: float | None = None, captured_after: float | None = None) -> StampedFrame:
+        """The next colour frame with its aligned depth; CameraError if none arrives in time or it is stale.
+
+        `captured_after` (seconds on the `now()` clock): frames captured until then are skipped, and a frame whose
+        capture time is unknown is a CameraError."""
         timeout_s = self.timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + timeout_s
-        lone_frame = None
+        lone_frame, skipped = None, None
         while (remaining_ms := int((deadline - time.monotonic()) * 1000)) > 0:
             arrived, frames = self._syncer.try_wait_for_frames(remaining_ms)
             if not arrived:
                 break
             colour, depth = frames.get_color_frame(), frames.get_depth_frame()
             if colour and depth:
-                return self._convert(frames, colour, depth)
+                captured_at = self._captured_at(colour)
+                if captured_after is None:
+                    return self._convert(frames, colour, depth, captured_at)
+                if captured_at is None:
+                    raise CameraError(f"{self.name}: frames are stamped on the camera's own clock "
+                                      f"({_enum_name(colour.get_frame_timestamp_domain())}), which says nothing of "
+                                      f"when they were captured on the host's; turn on global time")
+                if captured_at > captured_after:
+                    return self._convert(frames, colour, depth, captured_at)
+                skipped = (colour.get_frame_number(), captured_after - captured_at)   # taken before: not this one
+                continue
             # The syncer passes a frame on alone when it has no partner (always so for each stream's first frame);
             # half a frameset is no frame, so wait for the next one within the same deadline.
             lone_frame = colour or depth
         detail = ""
-        if lone_frame:
+        if skipped:
+            detail = f"; the last, #{skipped[0]}, was captured {skipped[1] * 1e3:.0f} ms before that"
+        elif lone_frame:
             detail = (f"; only a {_enum_name(lone_frame.profile.stream_type())} frame "
                       f"#{lone_frame.get_frame_number()} came without its partner")
-        raise CameraError(f"{self.name}: no new colour+depth frame within {timeout_s * 1e3:.0f} ms{detail} "
-                          f"(is the camera streaming?)")
+        what = "new colour+depth frame" if captured_after is None else \
+            f"colour+depth frame captured after {captured_after:.3f} s"
+        raise CameraError(f"{self.name}: no {what} within {timeout_s * 1e3:.0f} ms{detail} (is the camera streaming?)")
 
-    def _convert(self, frames, colour, depth) -> StampedFrame:
+    @staticmethod
+    def _captured_at(colour) -> float | None:
+        """The frame's capture time on the `now()` clock, or None when its stamp is on the camera's own clock."""
+        domain, t = colour.get_frame_timestamp_domain(), colour.get_timestamp() / 1e3
+        if domain == rs.timestamp_domain.global_time:
+            return t
+        if domain == rs.timestamp_domain.system_time:
+            return t - MAX_COLOUR_LATENCY_S       # when it arrived: captured up to the latency before
+        return None
+
+    def _convert(self, frames, colour, depth, captured_at: float | None) -> StampedFrame:
         stamps = (colour.get_frame_number(), colour.get_timestamp(), depth.get_frame_number(), depth.get_timestamp())
         if self._last_stamps is not None:
             names = ("colour frame number", "colour timestamp", "depth frame number", "depth timestamp")
@@ -220,7 +267,7 @@ class RealSenseCamera:
         metres = (self.crop_resize.depth(depth_units).astype(np.float64) * self.depth_scale).astype(np.float32)
         frame = CameraFrame(self.crop_resize.colour(rgb), metres, self.K.copy())
         self._last_stamps = stamps
-        return StampedFrame(frame, stamps[1] / 1e3, int(stamps[0]))
+        return StampedFrame(frame, stamps[1] / 1e3, int(stamps[0]), captured_at)
 
     def close(self) -> None:
         """Stop and close the streams (again is harmless)."""

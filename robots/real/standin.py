@@ -3,10 +3,12 @@
 `SimControl` and `SimReceive` answer as ur-rtde's `RTDEControlInterface` and `RTDEReceiveInterface` do (same
 method names, joint angles in radians, poses [x, y, z, rx, ry, rz] in metres and axis-angle radians in the
 controller's base frame) and move the PyBullet UR3; `SimGripper` answers as robots/real/robotiq.py's gripper,
-`SimCamera` as the RealSense camera (a stamped frame per read), `SimClock` lets simulated time pass. A protective
+`SimCamera` as the RealSense camera (stamped frames, delivered late), `SimClock` lets simulated time pass. A protective
 stop can be triggered mid-move, as `RTDEControlInterface.triggerProtectiveStop()` does on the controller.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -140,14 +142,36 @@ class SimGripper:
 
 
 class SimCamera:
-    """The simulated wrist camera as robots/real/realsense.py's camera answers: a new stamped frame per read."""
+    """The simulated wrist camera as robots/real/realsense.py's camera answers, late as a D435's colour stream is.
 
-    def __init__(self, robot: SimRobot):
-        self.robot, self.frames = robot, 0
+    Frame k is captured at k / fps on the simulator's clock and delivered the realism profile's colour latency later
+    (robots/sim/realism.py: `image_latency`); it shows the world as it was at its capture and is stamped with it.
+    A read returns the newest frame delivered and not read yet, waiting (the simulator's time passes) for the next
+    one when there is none, as librealsense's one-frame queue does; `captured_after` skips older frames.
+    """
 
-    def read(self) -> StampedFrame:
-        self.frames += 1
-        return StampedFrame(self.robot.render().frame, self.robot.now(), self.frames)
+    def __init__(self, robot: SimRobot, fps: float = 30.0):
+        self.robot, self.period = robot, 1.0 / fps
+        self.latency = robot.realism.image_latency
+        self.frames = 0         # the number of the last frame read
+
+    def now(self) -> float:
+        return self.robot.now()
+
+    def read(self, timeout_s: float | None = None, captured_after: float | None = None) -> StampedFrame:
+        # `timeout_s` as the camera's: a stand-in frame always comes, within a latency and a frame period.
+        dt = self.robot.world.dt
+        delivered = math.floor((self.now() - self.latency) / self.period + 1e-9)     # the newest delivered
+        k = max(delivered, self.frames + 1)
+        if captured_after is not None:
+            k = max(k, math.floor(captured_after / self.period + 1e-9) + 1)
+        wait = k * self.period + self.latency - self.now()
+        if wait > 0:
+            self.robot.advance(math.ceil(wait / dt - 1e-9) * dt)
+        self.frames = k
+        captured = k * self.period
+        frame = self.robot.render(age_s=self.now() - captured).frame
+        return StampedFrame(frame, captured, k, captured)
 
     def close(self) -> None:
         pass

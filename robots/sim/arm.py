@@ -18,6 +18,7 @@ from robots.errors import CompservoError
 from robots.kinematics import Kinematics
 from robots.protocol import BlockingMotion, MotionState, Observation
 from robots.sim.camera import SimRender, WristCamera, projection_from_intrinsics
+from robots.sim.image_latency import StateHistory
 from robots.sim.realism import Realism
 from robots.sim.world import SimWorld
 from robots.smoothing import JointState, Limits, Samples, plan_cartesian_line, plan_joint_move, plan_stop
@@ -27,6 +28,9 @@ log = logging.getLogger(__name__)
 
 SETTLE_TICKS = 12          # physics steps after a motion so the motors catch up with the final set point
 GRIPPER_TIMEOUT_S = 1.2
+# The past kept beyond the colour latency: a camera stand-in's frames are up to a frame period older still
+# (robots/real/standin.py: SimCamera).
+HISTORY_MARGIN_S = 0.1
 
 
 class SimRobot(BlockingMotion):
@@ -67,6 +71,10 @@ class SimRobot(BlockingMotion):
                                   [1, 0, 0], [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
         p.changeConstraint(gear, gearRatio=-1, erp=0.2, maxForce=4 * g.finger_force, physicsClientId=self.client)
         self._gripper_target = g.max_opening / 2
+        # What the camera would have seen a while ago: the world's state after every physics tick, however stepped.
+        self._history = StateHistory(self.client, self.body, self.arm_joints + self.finger_joints,
+                                     self.realism.image_latency + HISTORY_MARGIN_S, world.dt)
+        world.add_tick_listener(self._history.record)
         self.reset(self.spec.home)
 
     # --- state ----------------------------------------------------------------------------------------------
@@ -83,6 +91,7 @@ class SimRobot(BlockingMotion):
         self._arm: _ArmMotion | None = None
         self._gripper: _GripperMotion | None = None
         self._hold()
+        self._history.clear()       # a teleport: the camera never saw the arm on its way here
 
     def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
         states = p.getJointStates(self.body, self.arm_joints, physicsClientId=self.client)
@@ -110,10 +119,13 @@ class SimRobot(BlockingMotion):
                                   for j in self.finger_joints)))
 
     # --- camera ---------------------------------------------------------------------------------------------
-    def render(self) -> SimRender:
-        """What the camera measures from where it truly is (the realism profile's mount, light and sensor)."""
+    def render(self, age_s: float | None = None) -> SimRender:
+        """What the camera measures from where it truly is (the realism profile's mount, light and sensor), of the
+        world as it was when the frame was captured: `age_s` ago, by default the profile's colour latency. Colour and
+        depth alike: librealsense pairs the depth frame captured with the colour one."""
         r = self.realism
-        f, seg = self.camera.render(self.tcp_pose() @ r.T_tcp_cam, r.light, self._true_projection)
+        f, seg = self._history.rendered(r.image_latency if age_s is None else age_s, lambda: self.camera.render(
+            self.tcp_pose() @ r.T_tcp_cam, r.light, self._true_projection))
         rgb, depth = r.measure(f.rgb, f.depth)
         self._last_rgb = rgb
         return SimRender(CameraFrame(rgb, depth, f.K), seg)
@@ -126,12 +138,26 @@ class SimRobot(BlockingMotion):
         """Take the camera off and put it back `T_offset` away (evaluation: the calibration is not told)."""
         self.realism.T_tcp_cam = self.realism.T_tcp_cam @ T_offset
 
+    def await_current_frame(self) -> None:
+        """Let the colour latency pass with the arm at rest, so that the next frame shows the world as it is now: a
+        demonstrator holding still at a keyframe until the camera has seen it (scripts only; a node never waits)."""
+        if self.realism.image_latency > 0:
+            self.advance(self.realism.image_latency)
+
     def observe(self) -> Observation:
+        # The frame that has just arrived was captured `image_latency` ago; it is paired with the joints of its
+        # capture time, as the real cell's driver pairs a frame with the joints of its timestamp (robots/real/arm.py).
         q, dq = self.joint_state()
+        opening = self.gripper_opening()
+        then = self._history.ago(self.realism.image_latency) if self.realism.image_latency > 0 else None
+        if then is not None and not then.same_as(self._history.now()):
+            n = len(self.arm_joints)
+            q, dq = np.asarray(then.q[:n]), self._history.velocity(self.realism.image_latency)[:n]
+            opening = max(0.0, float(sum(then.q[n:])))
         frame = self.render().frame
-        return Observation(rgb=frame.rgb, depth=frame.depth, T_world_tcp=self.kin.fk(q),
-                           gripper_opening=self.gripper_opening(), joint_positions=q, joint_velocities=dq,
-                           intrinsics=self.camera.K.copy(), T_tcp_cam=self.spec.camera.T_tcp_cam.copy())
+        return Observation(rgb=frame.rgb, depth=frame.depth, T_world_tcp=self.kin.fk(q), gripper_opening=opening,
+                           joint_positions=q, joint_velocities=dq, intrinsics=self.camera.K.copy(),
+                           T_tcp_cam=self.spec.camera.T_tcp_cam.copy())
 
     # --- motion ---------------------------------------------------------------------------------------------
     def _hold(self) -> None:

@@ -19,7 +19,7 @@ from robots.sim.stereo_depth import StereoDepthModel
 
 
 PROFILE_DIR = Path(__file__).resolve().parent.parent / "data" / "realism"
-PROFILES = ("ideal", "realistic", "harsh")
+PROFILES = ("ideal", "realistic", "plain", "harsh")
 DEFAULT_PROFILE = "realistic"
 
 # TinyRenderer's light in the ideal world (the values every bank before the profiles was rendered with).
@@ -52,8 +52,10 @@ class ColourProfile:
     read_noise_e: float = 0.0
     gain: Range = (1.0, 1.0)
     exposure: Range = (1.0, 1.0)
-    white_balance: float = 0.0             # per-channel gain drawn from 1 ± this
+    white_balance: float = 0.0             # residual of auto white balance: per-channel gain drawn from 1 ± this
     blur_sigma_px: Range = (0.0, 0.0)
+    native_focal_px: float = 0.0           # the sensor's focal length in its own pixels; 0: frame pixels are native
+    latency_s: Range = (0.0, 0.0)          # capture to delivery of a frame, drawn per episode (robots/sim/arm.py)
 
 
 @dataclass(frozen=True)
@@ -70,7 +72,7 @@ class LightingProfile:
 class CalibrationProfile:
     mount_translation_mm: float = 0.0      # per robot: true mount = nominal · offset, std per axis
     mount_rotation_deg: float = 0.0
-    remount_translation_mm: float = 0.0    # per episode on top (a camera taken off and put back)
+    remount_translation_mm: float = 0.0    # per episode on top (taken off and put back since the demos)
     remount_rotation_deg: float = 0.0
     focal_error: float = 0.0               # per robot: relative std of fx, fy
     principal_point_px: float = 0.0        # per robot: std of cx, cy
@@ -115,7 +117,11 @@ class RealismProfile:
         return d
 
     def key(self) -> str:
-        return hashlib.sha1(json.dumps(self.values(), sort_keys=True).encode()).hexdigest()[:12]
+        values = self.values()
+        for (section, name), default in _HASHED_WHEN_SET.items():
+            if values.get(section) is not None and values[section][name] == default:
+                del values[section][name]
+        return hashlib.sha1(json.dumps(values, sort_keys=True).encode()).hexdigest()[:12]
 
     def scaled(self, **factors) -> RealismProfile:
         """A copy with one factor changed, for `bench realism` (see there); never used by the method."""
@@ -131,6 +137,10 @@ class RealismProfile:
         return dataclasses.replace(p, name=f"{self.name}*")
 
 
+# Keys added after banks were recorded: hashed only when set, so a profile that leaves them at their default (ideal)
+# keeps its key and its banks.
+_HASHED_WHEN_SET = {("colour", "native_focal_px"): 0.0, ("colour", "latency_s"): (0.0, 0.0),
+                    ("depth", "scale_error"): 0.0}
 _SECTIONS = {"depth": StereoDepthModel, "colour": ColourProfile, "lighting": LightingProfile,
              "calibration": CalibrationProfile, "actuation": ActuationProfile, "scene": SceneProfile}
 _CHOICES = {("scene", "table"): ("speckle", "varied", "plain"), ("scene", "objects"): OBJECT_TEXTURES}

@@ -29,6 +29,11 @@ from robots.sim.textures import ensure_texture_png
 from robots.sim.world import SimWorld
 
 
+RESET_OPTIONS = ("target_pose", "distractors", "demonstration")
+# How a demonstration's scene is reset: a cleared table, the camera on the session's mount.
+DEMONSTRATION_RESET = {"distractors": False, "demonstration": True}
+
+
 class TaskEnv(gym.Env):
     """One task scene with one robot. `reset(seed)` rebuilds the world: same seed, same scene."""
 
@@ -207,22 +212,25 @@ class TaskEnv(gym.Env):
         """Rebuild the scene of `seed`.
 
         options: {"target_pose": (x, y, yaw)} puts the target shape there; {"distractors": False} leaves the
-        profile's distractors out (a demonstration is recorded on a cleared table).
+        profile's distractors out (a demonstration is recorded on a cleared table); {"demonstration": True} keeps the
+        camera on the session's mount, where the demos were recorded (an episode's camera was re-mounted since, in
+        profiles that say so), every other draw of the seed unchanged.
         """
         if seed is not None and (not isinstance(seed, (int, np.integer)) or seed < 0):
             raise CompservoError(f"a scene seed is a non-negative integer, got {seed}")
         super().reset(seed=seed)
         options = options or {}
-        unknown = set(options) - {"target_pose", "distractors"}
+        unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
-            raise CompservoError(f"unknown reset option(s) {sorted(unknown)}; known: target_pose, distractors")
+            raise CompservoError(f"unknown reset option(s) {sorted(unknown)}; known: {', '.join(RESET_OPTIONS)}")
         rng = self.np_random
         if self.world is not None:
             self.world.close()
         self.world = SimWorld(gui=self.gui)
         self.truth = GroundTruth()
         cam = self.spec_robot.camera
-        self.realism = Realism(self.profile, self.spec_robot.name, seed, cam.T_tcp_cam, nominal_intrinsics(cam))
+        self.realism = Realism(self.profile, self.spec_robot.name, seed, cam.T_tcp_cam, nominal_intrinsics(cam),
+                               demonstration=bool(options.get("demonstration", False)))
         self._build_table(rng)
         self._build_fixture(rng)
         self._place_objects(rng, options.get("target_pose"))

@@ -4,7 +4,8 @@ A D435 triangulates depth from the disparity between two IR imagers a baseline B
 is an error in disparity: the sub-pixel matching RMS σ_d gives σ_z = z²·σ_d / (f·B), growing with the square of
 the distance (Intel, "Tuning depth cameras for best performance"). Matching compares windows, so neighbouring pixels
 share their error: the disparity noise is white noise smoothed over a few pixels, not independent per pixel. Depth
-is reported in whole depth units. A pixel has no depth (0) when it is closer than the minimum range (the largest
+is reported in whole depth units, through the camera's own calibration of f·B: a camera whose f·B is off by a
+fraction reads every depth off by that fraction (the depth-scale bias, drawn once per camera). A pixel has no depth (0) when it is closer than the minimum range (the largest
 disparity the matcher searches), beyond the maximum range, in the occlusion shadow (seen by one imager but hidden
 from the other behind a nearer surface), on the band around a depth discontinuity where the matching windows mix
 two surfaces, and, with some probability, on surfaces too dark or too bright (specular) to return the projector's
@@ -38,15 +39,18 @@ class StereoDepthModel:
     dark_invalid: float          # probability that such a pixel is invalid
     specular_level: float        # grey level over which the surface counts as a highlight; 255 disables
     specular_invalid: float      # probability that such a pixel is invalid
+    scale_error: float = 0.0     # relative std of the camera's depth-scale bias (drawn per camera by Realism)
 
     def sigma_z(self, z: np.ndarray | float) -> np.ndarray | float:
         """The model's depth noise std at distance z (metres), before quantisation."""
         return np.asarray(z) ** 2 * self.subpixel_rms / (self.focal_px * self.baseline)
 
-    def apply(self, depth: np.ndarray, grey: np.ndarray, fx_render: float, rng: np.random.Generator) -> np.ndarray:
+    def apply(self, depth: np.ndarray, grey: np.ndarray, fx_render: float, rng: np.random.Generator,
+              scale: float = 1.0) -> np.ndarray:
         """Measured depth (float32 metres, 0 = invalid) from exact `depth` and the scene's grey image (0-255).
 
-        `fx_render` is the rendered image's focal length in pixels; `rng` draws this frame's noise.
+        `fx_render` is the rendered image's focal length in pixels; `rng` draws this frame's noise; `scale` is this
+        camera's depth-scale bias (measured / true, before noise).
         """
         z = depth.astype(np.float64)
         valid = z > 0
@@ -59,7 +63,7 @@ class StereoDepthModel:
         fb = self.focal_px * self.baseline
         with np.errstate(divide="ignore", invalid="ignore"):
             disparity = np.where(valid, fb / np.where(valid, z, 1.0), 0.0) + self.subpixel_rms * noise
-            measured = np.where(disparity > 0, fb / disparity, 0.0)
+            measured = np.where(disparity > 0, scale * fb / disparity, 0.0)
         measured = np.rint(measured / self.depth_unit) * self.depth_unit
         invalid = ~valid | (z < self.min_z) | (z > self.max_z) | (measured <= 0)
         invalid |= self._edges(z, valid)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cache, cached_property
 
 import cv2
 import numpy as np
@@ -24,12 +25,14 @@ from scipy.spatial.transform import Rotation
 
 from robots.errors import CompservoError
 from robots.protocol import Observation
-from robots.camera import backproject
+from robots.camera import CameraFrame, backproject
+from skills.vision.candidates import object_coverage, objects_in_view
 from skills.vision.correspondence import Correspondences, correspondences
+from skills.vision.depth_masks import TableObjects
 from skills.vision.flow import FlowBackend
 from skills.vision.global_motion import SceneMotion, object_similarity
 from skills.vision.masks import mask_window
-from skills.vision.photometric import match_exposure, photometric_residuals, sample_bilinear
+from skills.vision.photometric import median_match_error
 from skills.vision.rigid import RigidFit, ransac_rigid, ransac_yaw
 
 ALIGNMENT_MODES = ("yaw", "6dof")
@@ -79,6 +82,20 @@ class AlignmentConfig:
     max_points: int = 4000
     seed: int = 0
     lever_arm: float = 0.05              # metres per radian in the loss
+    # The object gate: plain shapes on a plain table give the flow only outlines, and a fit can converge on a patch
+    # of table. The demo mask moved into the live image by the fit (a 2-D similarity through its inlier pixel pairs)
+    # must lie on something standing on the live table (skills/vision/candidates.py): `min_object_coverage` of its
+    # pixels with depth. On 80 plain and harsh views (docs/results/candidates.json) a perfect fit's mask covered
+    # 0.99-1.00 and one moved onto bare table 0.00; a converged DIS fit in the realistic world (tests) over 0.9.
+    # Silent where either mask has depth at fewer than `object_gate_min_depth` of its pixels (half, as the depth
+    # prior of tracking.py asks: nearer than the camera's minimum range), where the demo mask is not seen standing
+    # in its own view (a 4 mm surface filling the view is taken for the table), or where the live table plane lies
+    # over `max_table_shift` from where the camera's motion puts the demo's (a 65 mm lid filling a close view;
+    # re-mount and depth-scale errors move it a few mm).
+    object_gate: bool = True
+    min_object_coverage: float = 0.5
+    object_gate_min_depth: float = 0.5
+    max_table_shift: float = 0.01        # metres
 
     def __post_init__(self):
         if self.mode not in ALIGNMENT_MODES:
@@ -87,6 +104,8 @@ class AlignmentConfig:
             raise CompservoError(f"unknown prealign mode '{self.prealign}'; choose one of: {', '.join(PREALIGN_MODES)}")
         if not self.ransac_threshold > 0 or not self.lever_arm >= 0:
             raise CompservoError("ransac_threshold must be > 0 and lever_arm >= 0")
+        if not (0 <= self.min_object_coverage <= 1 and 0 <= self.object_gate_min_depth <= 1):
+            raise CompservoError("min_object_coverage and object_gate_min_depth are fractions in [0, 1]")
 
 
 @dataclass
@@ -101,6 +120,11 @@ class DemoView:
     # Depth of the masked surface (metres) when the keyframe's own depth is missing or sparse: used where neither
     # view has depth at the mask (closer than the camera's minimum range), see `_planar_correspondences`.
     depth_prior: float | None = None
+
+    @cached_property
+    def table_objects(self) -> TableObjects | None:
+        """What depth shows standing on the table in this view (None without enough depth), found once."""
+        return objects_in_view(CameraFrame(self.rgb, self.depth, self.K))
 
 
 @dataclass
@@ -118,6 +142,7 @@ class Alignment:
     prior: str = "none"              # the flow's motion prior: none, object or scene, "+refine" for a second look
     pixel_pairs: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  # inlier (demo, live) px
     photometric: float = float("nan")  # median grey-level difference of the inlier matches
+    object_coverage: float | None = None  # share of the aligned demo mask on an object (None: the gate did not judge)
 
 
 def tcp_motion_loss(T_delta: np.ndarray, lever_arm: float) -> tuple[float, float, float]:
@@ -158,13 +183,17 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         return _failed("demo mask is empty", obs, 0)
     mask = servo_mask(view.mask, config.mask_erosion_px, config.min_mask_pixels)
     attempts: list[Alignment] = []
+    live_objects = cache(lambda: objects_in_view(CameraFrame(obs.rgb, obs.depth, obs.intrinsics)))
+
+    def attempt(prior: np.ndarray | None, name: str) -> Alignment:
+        return _object_gate(_align_once(view, mask, obs, flow, config, prior, name), view, obs, config, live_objects)
 
     def trusted() -> bool:
         a = attempts[-1] if attempts else None
         return a is not None and a.success and a.fit.inlier_ratio >= config.trusted_inlier_ratio
 
     if config.prealign != "always":
-        attempts.append(_align_once(view, mask, obs, flow, config, None, "none"))
+        attempts.append(attempt(None, "none"))
     prior_time = 0.0
     if config.prealign != "never" and not trusted():
         g0, g1 = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
@@ -182,7 +211,7 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
             S = estimate()
             prior_time += time.perf_counter() - t
             if S is not None:
-                attempts.append(_align_once(view, mask, obs, flow, config, S, name))
+                attempts.append(attempt(S, name))
                 if trusted():
                     break
     if not attempts:
@@ -193,11 +222,11 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         S, _ = cv2.estimateAffinePartial2D(out.pixel_pairs[0].astype(np.float32),
                                            out.pixel_pairs[1].astype(np.float32), method=cv2.LMEDS)
         if S is not None:
-            refined = _align_once(view, mask, obs, flow, config, S, f"{out.prior}+refine")
+            refined = attempt(S, f"{out.prior}+refine")
             attempts.append(refined)
             if refined.success and refined.fit.inlier_ratio >= out.fit.inlier_ratio - 0.05:
                 out = refined
-    out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in ("flow", "fit")}
+    out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in ("flow", "fit", "gate")}
     out.timings["prior"] = prior_time
     if len(attempts) > 1 and not out.success:
         out.reason = "; ".join(f"{a.prior} prior: {a.reason}" for a in attempts)
@@ -263,13 +292,43 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
                     prior_name)
     inl = fit.inliers
     out.pixel_pairs = (corr.demo_pixels[inl], corr.live_pixels[inl])
-    out.photometric = _photometric_error(view.rgb, obs.rgb, *out.pixel_pairs)
+    out.photometric = median_match_error(view.rgb, obs.rgb, *out.pixel_pairs)
     # Object priors matched the demo object's appearance already (NCC); the gate is for the flows that did not:
     # the plain attempt and the scene prior.
     if not prior_name.startswith("object") and out.photometric > config.max_photometric_error:
         out = _failed(f"the matches do not look like the demo object (median grey difference {out.photometric:.0f} "
                       f"> {config.max_photometric_error:g})", obs, len(corr), fit, timings)
         out.prior = prior_name
+    return out
+
+
+def _object_gate(a: Alignment, view: DemoView, obs: Observation, config: AlignmentConfig,
+                 live_objects) -> Alignment:
+    """The attempt, or a failure when its aligned demo mask lies on no object on the table (AlignmentConfig:
+    object_gate). `live_objects()` gives the live view's table objects, found once per align."""
+    if not (config.object_gate and a.success and a.pixel_pairs is not None and len(a.pixel_pairs[0]) >= 3):
+        return a
+    t0 = time.perf_counter()
+    demo = view.table_objects
+    seen = demo is not None and (object_coverage(view.mask, demo, view.depth, config.object_gate_min_depth)
+                                 or 0.0) >= config.min_object_coverage
+    live = live_objects() if seen else None
+    # A plane's offset is the camera's height above it: over one level table it changes as the camera's height.
+    rise = obs.T_world_cam[2, 3] - (view.T_world_tcp @ view.T_tcp_cam)[2, 3]
+    if live is not None and abs(live.plane.offset - demo.plane.offset - rise) <= config.max_table_shift:
+        S, _ = cv2.estimateAffinePartial2D(a.pixel_pairs[0].astype(np.float32), a.pixel_pairs[1].astype(np.float32),
+                                           method=cv2.LMEDS)
+        if S is not None:
+            h, w = view.mask.shape
+            aligned = cv2.warpAffine(view.mask.astype(np.uint8), S, (w, h), flags=cv2.INTER_NEAREST).astype(bool)
+            a.object_coverage = object_coverage(aligned, live, obs.depth, config.object_gate_min_depth)
+    a.timings["gate"] = time.perf_counter() - t0
+    if a.object_coverage is None or a.object_coverage >= config.min_object_coverage:
+        return a
+    out = _failed(f"no object under the aligned demo mask: {a.object_coverage:.0%} of it stands above the table "
+                  f"(< {config.min_object_coverage:.0%}); the fit settled on a patch of table", obs, a.n_points,
+                  a.fit, a.timings)
+    out.prior, out.object_coverage, out.photometric = a.prior, a.object_coverage, a.photometric
     return out
 
 
@@ -318,21 +377,6 @@ def _planar_correspondences(view: DemoView, mask: np.ndarray, obs: Observation, 
     return Correspondences(backproject(demo_px[:, 0], demo_px[:, 1], z_demo, view.K),
                            backproject(live_px[:, 0], live_px[:, 1], z_demo / scale, obs.intrinsics),
                            demo_px, live_px, counts={"planar": int(len(demo_px))})
-
-
-def _photometric_error(demo_rgb: np.ndarray, live_rgb: np.ndarray, demo_px: np.ndarray, live_px: np.ndarray) -> float:
-    """Median grey-level difference between matched pixels: do the flow's matches look like the demo object?
-
-    The demo's grey levels are first brought to the live view's exposure (gain and offset): a demo taken under
-    another light or exposure still looks like the object it is. The median over inliers is the statistic
-    `max_photometric_error` was measured with (see AlignmentConfig).
-    """
-    if len(demo_px) == 0:
-        return float("inf")
-    demo_grey, live_grey = (cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) for img in (demo_rgb, live_rgb))
-    demo_values = sample_bilinear(demo_grey, demo_px)
-    demo_values = match_exposure(demo_values, sample_bilinear(live_grey, live_px))
-    return float(np.median(photometric_residuals(demo_values, live_grey, live_px)))
 
 
 def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,

@@ -1,15 +1,18 @@
 """Sequence tracking: imitate one demonstration part, keyframe by keyframe, from the wrist camera.
 
-Servo keyframes are reached by feed-forward and then frame alignment repeated until the loss is under the
-keyframe's threshold; skip keyframes are reached by the recorded relative motion alone. The feed-forward is the
-recorded relative TCP motion from the previous keyframe while the reference object stays the same; at the first
-servo keyframe on a new reference (the sorter after the shape was grasped) it is the demo's absolute TCP pose:
-the fixture stands where it stood in the demo, give or take its jitter, whereas a relative transport motion
-from a grasp that was turned by 15° would land 6 cm off over a 25 cm lever. Each keyframe's recorded gripper action runs when it is reached. The threshold
-grows while a keyframe takes long (×`growth` per iteration after `grow_after`, like the paper-era code), and a
-keyframe that exhausts its iteration budget fails the part with a reason. Every step is bounded and never waits:
-`PartServo.step()` polls the running motion or does one alignment and starts at most one motion, so a behaviour
-tree ticks it at its control rate and can halt it (`stop()`) mid-motion.
+Servo keyframes are reached by feed-forward and then frame alignment repeated until the loss is under the keyframe's
+threshold; skip keyframes are reached by the recorded relative motion alone. The feed-forward is the recorded
+relative TCP motion from the previous keyframe while the reference object stays the same; at the first servo
+keyframe on a new reference (the sorter after the shape was grasped) it is the demo's absolute TCP pose: the fixture
+stands where it stood in the demo, give or take its jitter, whereas a relative transport motion from a grasp that
+was turned by 15° would land 6 cm off over a 25 cm lever. A servo keyframe whose feed-forward goal is not reachable
+(an IK failure) is aligned to from where the arm is; a skip keyframe's is the only way there, so the part fails.
+Each keyframe's recorded gripper action runs when it is reached; a recorded close that ends with the fingers shut on
+nothing (a missed grasp) fails the part, so that a replanning parent retries it. The threshold grows while a
+keyframe takes long (×`growth` per iteration after `grow_after`, like the paper-era code), and a keyframe that
+exhausts its iteration budget fails the part with a reason. Every step is bounded and never waits:
+`PartServo.step()` polls the running motion or does one alignment and starts at most one motion, so a behaviour tree
+ticks it at its control rate and can halt it (`stop()`) mid-motion.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robots.errors import CompservoError
-from robots.protocol import CONTROL_PERIOD_S, Robot
+from robots.protocol import CONTROL_PERIOD_S, Robot, gripper_holding
 from skills.memory import Demonstration, Part
 from skills.servoing.alignment import Alignment, AlignmentConfig, DemoView, align, clip_motion
 from skills.vision.flow import FlowBackend
@@ -71,6 +74,7 @@ class PartResult:
     steps: int
     alignments: list[Alignment] = field(default_factory=list)
     keyframe: str = ""            # where the part ended (the failing keyframe on FAILURE)
+    unreachable_feed_forward: list[str] = field(default_factory=list)   # servo keyframes aligned to without it
 
 
 def demo_view(demo: Demonstration, k: int) -> DemoView:
@@ -134,6 +138,7 @@ class PartServo:
         self.reference = demo.keyframes[part.start].mask_label   # what the last servoed keyframe was aligned to
         self._views: dict[int, DemoView] = {}                     # per keyframe: its depth prior is computed once
         self._then = None          # what to do once the running motion has finished (None: no motion running)
+        self.unreachable_feed_forward: list[str] = []             # servo keyframes aligned to from where the arm was
 
     # --- one tick ---------------------------------------------------------------------------------------------
     def step(self) -> StepReport:
@@ -174,9 +179,14 @@ class PartServo:
                     started = self._move(self.demo.tcp_poses[kf.frame], self._arrived)
                 else:
                     started = self._dead_reckon(kf.rel_motion, linear=kf.kind == "skip")
-                if started is None:
+                if started is not None:
+                    return started
+                if kf.kind == "skip":
                     return self._finish(Status.FAILURE, f"keyframe {kf.name}: recorded motion is not reachable")
-                return started
+                # Alignment needs no feed-forward, only a view of the reference: servo to it from here.
+                self.unreachable_feed_forward.append(kf.name)
+                log.warning("part %s, keyframe %s: feed-forward goal is not reachable; aligning from the current pose",
+                            self.part, kf.name)
             return self._arrived()
         return self._servo_iteration()
 
@@ -238,9 +248,17 @@ class PartServo:
         """At the keyframe: run its recorded gripper action, then finish the part or go on to the next keyframe."""
         kf = self.demo.keyframes[self.k]
         if kf.gripper_action in ("close", "open"):
-            self.robot.start_gripper(close=kf.gripper_action == "close")
-            self._then = lambda: self._next_keyframe(loss)
+            close = kf.gripper_action == "close"
+            self.robot.start_gripper(close=close)
+            self._then = (lambda: self._after_close(loss)) if close else (lambda: self._next_keyframe(loss))
             return self._report(Status.RUNNING, loss=loss)
+        return self._next_keyframe(loss)
+
+    def _after_close(self, loss: float) -> StepReport | None:
+        """A grasp that missed shuts the fingers; going on would carry an empty hand through the rest of the plan."""
+        if not gripper_holding(self.robot.gripper_opening(), self.robot.max_gripper_opening):
+            return self._finish(Status.FAILURE, f"keyframe {self.demo.keyframes[self.k].name}: the fingers closed on "
+                                                f"nothing", loss)
         return self._next_keyframe(loss)
 
     def _next_keyframe(self, loss: float) -> StepReport | None:
@@ -269,7 +287,8 @@ class PartServo:
             report = self.step()
         if report.status is Status.RUNNING:
             report = self._finish(Status.FAILURE, f"step limit {max_steps} reached")
-        return PartResult(report.status, report.reason, self.steps, self.alignments, report.keyframe_name)
+        return PartResult(report.status, report.reason, self.steps, self.alignments, report.keyframe_name,
+                          list(self.unreachable_feed_forward))
 
 
 def servo_part(robot: Robot, demo: Demonstration, part: Part, flow: FlowBackend,

@@ -57,12 +57,15 @@ class TablePlane:
 
 def fit_table_plane(depth: np.ndarray, K: np.ndarray, seed: int = 0, tolerance: float = 0.002,
                     iterations: int = 200, sample_size: int = 4000, min_valid_fraction: float = 0.05,
-                    min_plane_points: int | None = None, max_below_fraction: float = 0.1) -> TablePlane:
+                    min_plane_points: int | None = None, max_below_fraction: float = 0.1,
+                    stride: int = 1) -> TablePlane:
     """The table plane of a metric depth image (0 = invalid), the lowest plane holding enough of the points.
 
     `tolerance` is the RANSAC inlier distance; hypotheses are scored on `sample_size` points drawn with `seed`.
     `min_plane_points` defaults to `min_valid_fraction` of the image; when more than `max_below_fraction` of the
     valid points (and at least `min_plane_points`) lie below a fitted plane, the fit is repeated on them.
+    `stride` fits on every stride-th pixel of every stride-th row (point counts, `min_plane_points` and the
+    plane's `inliers`, then count those pixels): a quarter of the work at 2 for a fast caller.
     """
     depth = np.asarray(depth)
     valid = np.isfinite(depth) & (depth > 0)
@@ -72,7 +75,11 @@ def fit_table_plane(depth: np.ndarray, K: np.ndarray, seed: int = 0, tolerance: 
         raise CompservoError(f"depth image has {int(valid.sum())} valid pixels ({valid.mean():.1%}), fewer than the "
                              f"{needed} ({min_valid_fraction:.0%}) needed to fit the table plane: the camera may be "
                              "closer to the scene than its minimum range; take the mask from a view farther away")
-    points = backproject_image(np.where(valid, depth, 0.0), K)[valid]
+    if stride > 1:
+        valid, depth = valid[::stride, ::stride], depth[::stride, ::stride]
+        min_plane_points = int(np.ceil(min_plane_points / stride ** 2))
+    vs, us = np.nonzero(valid)
+    points = backproject(us * stride, vs * stride, depth[valid], K)
     rng = np.random.default_rng(seed)
     candidates = points
     for _ in range(4):    # a lid, then the table: a few levels at most
@@ -100,14 +107,20 @@ def _ransac_plane(points: np.ndarray, rng: np.random.Generator, tolerance: float
         raise CompservoError("the depth points are degenerate (all on a line); cannot fit the table plane")
     normals = normals[usable] / lengths[usable, None]
     offsets = -np.einsum("ij,ij->i", normals, triples[usable, 0])
-    scores = (np.abs(sample @ normals.T + offsets) < tolerance).sum(axis=0)
+    # Scoring was half the fit's time in float64 (3.6 ms at 256x256), 1.1 ms in float32 in place; the distances
+    # compared are ~1e-3 m, far above float32's precision.
+    distances = sample.astype(np.float32) @ normals.T.astype(np.float32)
+    distances += offsets.astype(np.float32)
+    scores = (np.abs(distances, out=distances) < tolerance).sum(axis=0)
     normal, offset = normals[np.argmax(scores)], offsets[np.argmax(scores)]
     for _ in range(2):
         inliers = points[np.abs(points @ normal + offset) < tolerance]
         if len(inliers) < 3:
             break
         centre = inliers.mean(axis=0)
-        normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][-1]
+        # The least-squares normal: the scatter matrix's smallest eigenvector (an SVD of the inliers took 10x longer).
+        spread = inliers.T @ inliers - len(inliers) * np.outer(centre, centre)
+        normal = np.linalg.eigh(spread)[1][:, 0]
         offset = -float(normal @ centre)
     if offset < 0:                                          # the camera (origin) is above the table: height(0) > 0
         normal, offset = -normal, -offset
@@ -176,6 +189,43 @@ def pick_components(labels: np.ndarray, areas: np.ndarray, hint: Pixel | Sequenc
     return np.isin(labels, sorted(chosen))
 
 
+@dataclass(frozen=True)
+class TableObjects:
+    """What stands on the table in one depth image (steps 1-3 of the module docstring)."""
+    plane: TablePlane
+    threshold: float            # metres above the plane: max(min_height, noise_factor · plane noise)
+    measured: np.ndarray        # bool (H, W): valid pixels above the threshold, before morphology
+    labels: np.ndarray          # int32 (H, W): connected components of the cleaned map, 0 = none or too small
+    areas: np.ndarray           # (count,) pixels per label, 0 for the background and the dropped ones
+
+    @property
+    def any(self) -> bool:
+        return bool(self.areas[1:].max(initial=0) > 0)
+
+
+def table_objects(depth: np.ndarray, K: np.ndarray, seed: int = 0, min_height: float = 0.002,
+                  noise_factor: float = 4.0, min_range: float | None = None, max_object_height: float = 0.1,
+                  min_component_px: int = 30, plane_stride: int = 1) -> TableObjects:
+    """The table plane and the connected components above it (see `depth_mask` for the parameters; the plane is
+    fitted with `fit_table_plane`'s `stride` = `plane_stride`).
+
+    Raises CompservoError when the table plane cannot be fitted (too little depth: see `fit_table_plane`).
+    """
+    plane = fit_table_plane(depth, K, seed=seed, stride=plane_stride)
+    threshold = max(min_height, noise_factor * plane.noise_sigma)
+    measured = above_table(depth, K, plane, threshold)
+    candidates = measured
+    if min_range is not None:
+        candidates = measured | too_close(depth, K, plane, min_range, max_object_height)
+    _, labels, stats, _ = cv2.connectedComponentsWithStats(_clean(candidates).astype(np.uint8), connectivity=8)
+    areas = stats[:, cv2.CC_STAT_AREA].copy()
+    small = np.nonzero(areas < min_component_px)[0]
+    labels[np.isin(labels, small[small > 0])] = 0
+    areas[small] = 0
+    areas[0] = 0
+    return TableObjects(plane, threshold, measured, labels, areas)
+
+
 def depth_mask(frame: CameraFrame, hint: Pixel | Sequence[Pixel] | None = None, seed: int = 0,
                min_height: float = 0.002, noise_factor: float = 4.0, min_range: float | None = None,
                max_object_height: float = 0.1, min_component_px: int = 30, ring_px: int = 8,
@@ -196,25 +246,17 @@ def depth_mask(frame: CameraFrame, hint: Pixel | Sequence[Pixel] | None = None, 
     if frame.depth.shape != frame.rgb.shape[:2]:
         raise CompservoError(f"depth {frame.depth.shape} and colour {frame.rgb.shape[:2]} images differ in size; "
                              "align depth to the colour camera first")
-    plane = fit_table_plane(frame.depth, frame.K, seed=seed)
-    threshold = max(min_height, noise_factor * plane.noise_sigma)
-    measured = above_table(frame.depth, frame.K, plane, threshold)
-    candidates = measured
-    if min_range is not None:
-        candidates = measured | too_close(frame.depth, frame.K, plane, min_range, max_object_height)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(_clean(candidates).astype(np.uint8), connectivity=8)
-    areas = stats[:, cv2.CC_STAT_AREA].copy()
-    small = np.nonzero(areas < min_component_px)[0]
-    labels[np.isin(labels, small[small > 0])] = 0
-    areas[small] = 0
-    if count <= 1 or areas[1:].max() == 0:
-        raise CompservoError(f"nothing stands more than {threshold * 1e3:.1f} mm above the table in this view "
-                             "(or it is closer than the camera's minimum range); no mask can be taken from depth")
-    component = pick_components(labels, areas, hint)
+    objects = table_objects(frame.depth, frame.K, seed, min_height, noise_factor, min_range, max_object_height,
+                            min_component_px)
+    if not objects.any:
+        raise CompservoError(f"nothing stands more than {objects.threshold * 1e3:.1f} mm above the table in this "
+                             "view (or it is closer than the camera's minimum range); no mask can be taken from depth")
+    component = pick_components(objects.labels, objects.areas, hint)
     if grabcut_iterations <= 0:
         return component
     missing = ~(np.isfinite(frame.depth) & (frame.depth > 0))
-    return _grabcut(frame.rgb, component, component & measured, missing, ring_px, reach_px, grabcut_iterations, seed)
+    return _grabcut(frame.rgb, component, component & objects.measured, missing, ring_px, reach_px,
+                    grabcut_iterations, seed)
 
 
 def _grabcut(rgb: np.ndarray, component: np.ndarray, measured: np.ndarray, missing: np.ndarray, ring_px: int,

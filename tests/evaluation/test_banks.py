@@ -1,4 +1,5 @@
-"""Banks on first use: recorded once, topped up when short, recorded again when the scripted expert's code changed."""
+"""Banks on first use: recorded once, topped up when short, recorded again when the scripted expert's code or the
+realism profile changed."""
 from __future__ import annotations
 
 import pytest
@@ -33,3 +34,17 @@ def test_the_expert_digest_follows_the_expert_code(monkeypatch):
     before = recording.expert_digest()
     monkeypatch.setattr(recording.inspect, "getsource", lambda obj: "changed " + repr(obj))
     assert recording.expert_digest() != before
+
+
+def test_a_bank_on_first_use_is_recorded_again_when_its_profile_changed(tmp_path, monkeypatch, caplog):
+    folder = tmp_path / "bank"
+    banks.bank_on_first_use(folder, "shape_sort", "iiwa", 1, 0, realism="ideal")
+    stamp = Bank.open(folder).path("demo_0000").stat().st_mtime_ns
+    banks.bank_on_first_use(folder, "shape_sort", "iiwa", 1, 0, realism="ideal")
+    assert Bank.open(folder).path("demo_0000").stat().st_mtime_ns == stamp
+    # ideal's numbers as they might have been before a change (another key): that world's bank is recorded again.
+    monkeypatch.setattr(banks, "bank_realism", lambda profile: {"name": profile.name, "key": "another-key"})
+    with caplog.at_level("WARNING"):
+        banks.bank_on_first_use(folder, "shape_sort", "iiwa", 1, 0, realism="ideal")
+    assert "another version of realism profile 'ideal'" in caplog.text
+    assert Bank.open(folder).path("demo_0000").stat().st_mtime_ns != stamp

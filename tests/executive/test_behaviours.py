@@ -1,6 +1,5 @@
 """Each behaviour and decorator driven against the simulator, through executive.testing."""
 import numpy as np
-import py_trees
 import pytest
 from py_trees.common import Status
 
@@ -55,6 +54,23 @@ def test_servo_part_converges_on_the_locate_part(skill_context, sim_env):
     assert np.hypot(u - xs.mean(), v - ys.mean()) < 8.0
 
 
+def test_servo_part_reports_a_feed_forward_it_could_not_reach(skill_context, sim_env, monkeypatch):
+    start_move, refused = sim_env.robot.start_move, []
+
+    def refuse_the_first(T_world_tcp, linear=False):      # the dead-reckoned move to locate_high: an IK failure
+        if not refused:
+            refused.append(T_world_tcp)
+            return False
+        return start_move(T_world_tcp, linear=linear)
+
+    monkeypatch.setattr(sim_env.robot, "start_move", refuse_the_first)
+    progress = plan_for(skill_context, partition=3)
+    node = prepare_node(ServoPart, skill_context, plan=progress)
+    tick_until(node, Status.SUCCESS, max_ticks=400, ctx=skill_context)
+    assert refused and skill_context.events[-1]["event"] == "part_done"
+    assert skill_context.events[-1]["unreachable_feed_forward"] == ["locate_high"]
+
+
 def test_replan_after_part_replans_the_remaining_skills_after_success(skill_context):
     progress = plan_for(skill_context, partition=3)
     servo = prepare_node(ServoPart, skill_context, plan=progress)
@@ -97,6 +113,29 @@ def test_replan_after_part_over_a_finished_plan_fails_with_the_childs_reason(ski
     node = prepare_node(ReplanAfterPart, skill_context, child=servo, plan=progress, retries=2)
     assert tick(node, skill_context, 0) is Status.FAILURE
     assert node.feedback_message == "part failed: the plan has no part left to servo"
+
+
+def test_a_grasp_that_closes_on_nothing_fails_its_part_and_is_retried(skill_context, sim_env):
+    progress = plan_for(skill_context, partition=3)
+    servo = prepare_node(ServoPart, skill_context, plan=progress)
+    node = prepare_node(ReplanAfterPart, skill_context, child=servo, plan=progress, retries=1)
+    events, pushed = skill_context.events, False
+    for t in range(1500):
+        if tick(node, skill_context, t) in (Status.SUCCESS, Status.FAILURE):
+            break
+        if not pushed and progress.layer == 1 and "gripper_close" in servo.feedback_message:
+            sim_env.push_object(0.0, 0.12)       # the shape leaves the open fingers before they close
+            pushed = True
+        if any(e["event"] == "replan" and "failed" in e["why"] for e in events):
+            break
+    assert pushed
+    failed = [e for e in events if e["event"] == "part_failed"]
+    assert len(failed) == 1 and failed[0]["skills"] == ["grasp"] and failed[0]["keyframe"] == "gripper_close"
+    assert failed[0]["reason"] == "keyframe gripper_close: the fingers closed on nothing"
+    assert failed[0]["part"] in progress.failed and progress.layer == 1
+    retry = next(e for e in events if e["event"] == "replan" and "failed" in e["why"])
+    assert retry["why"] == f"part {failed[0]['part']} failed (retry 1 of 1)" and node.status is Status.RUNNING
+    assert failed[0]["part"] not in [n.key for n in progress.plan.nodes]
 
 
 def test_replan_after_part_restarts_from_home_once_when_a_part_fails_empty_handed(skill_context, sim_env):

@@ -72,20 +72,20 @@ class SoftwareD435:
         return stream
 
     def feed(self, rgb: np.ndarray | None, depth_m: np.ndarray | None, frame_number: int,
-             timestamp_ms: float | None = None) -> None:
+             timestamp_ms: float | None = None, domain=rs.timestamp_domain.hardware_clock) -> None:
         """One colour and one depth frame (either may be None: not sent), stamped alike."""
         timestamp_ms = frame_number * FRAME_MS if timestamp_ms is None else timestamp_ms
         if depth_m is not None:
-            self._inject(self.depth_sensor, self.depth_profile, z16(depth_m), 2, frame_number, timestamp_ms)
+            self._inject(self.depth_sensor, self.depth_profile, z16(depth_m), 2, frame_number, timestamp_ms, domain)
         if rgb is not None:
-            self._inject(self.colour_sensor, self.colour_profile, rgb, 3, frame_number, timestamp_ms)
+            self._inject(self.colour_sensor, self.colour_profile, rgb, 3, frame_number, timestamp_ms, domain)
 
     @staticmethod
-    def _inject(sensor, profile, pixels, bytes_per_pixel, frame_number, timestamp_ms) -> None:
+    def _inject(sensor, profile, pixels, bytes_per_pixel, frame_number, timestamp_ms, domain) -> None:
         frame = rs.software_video_frame()
         frame.pixels = np.ascontiguousarray(pixels)
         frame.stride, frame.bpp = STREAM_W * bytes_per_pixel, bytes_per_pixel
-        frame.timestamp, frame.domain = timestamp_ms, rs.timestamp_domain.hardware_clock
+        frame.timestamp, frame.domain = timestamp_ms, domain
         frame.frame_number, frame.profile = frame_number, profile.as_video_stream_profile()
         frame.depth_units = DEPTH_UNITS
         sensor.on_video_frame(frame)

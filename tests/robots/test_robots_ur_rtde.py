@@ -1,9 +1,10 @@
 """The real cell's arm code (robots/real/arm.py) on ur-rtde stand-ins that move the PyBullet UR3.
 
 A whole shape-sort episode runs through it; a protective stop mid-move, a lost connection and a goal outside the
-workspace box end the running motion with the reason; the real ur-rtde library, with no controller listening,
-fails in one line within the time-out.
+workspace box end the running motion with the reason; a frame of a camera 100 ms late is paired with the arm as it
+was at its capture; the real ur-rtde library, with no controller listening, fails in one line within the time-out.
 """
+import dataclasses
 import time
 
 import numpy as np
@@ -15,6 +16,8 @@ from executive.testing import bank_for_tests, context_for, plan_for, prepare_nod
 from robots.errors import CompservoError
 from robots.real.cell import load_cell, pose_matrix, pose_vector
 from robots.real.standin import standin_robot
+from robots.sim.profiles import ColourProfile, load_profile
+from robots.sim.tasks import make_env
 from executive.nodes.actions import ServoPart
 
 pytestmark = pytest.mark.slow
@@ -92,6 +95,60 @@ def test_a_halt_stops_the_controller_move(ur3_scene):
     assert robot.control.calls[-1] == "stopJ" and not robot.motion_state().moving
     robot.advance(0.5)
     assert np.linalg.norm(robot.tcp_pose()[:3, 3] - T[:3, 3]) > 0.01       # stopped short of the goal
+
+
+@pytest.fixture
+def late_scene():
+    """The UR3 scene of the ideal world (no noise: frames compare bit for bit) with a colour stream 100 ms late."""
+    profile = dataclasses.replace(load_profile("ideal"), colour=ColourProfile(latency_s=(0.1, 0.1)))
+    env = make_env("shape_sort", "ur3", realism=profile)
+    env.reset(seed=1)
+    yield env
+    env.close()
+
+
+def _start_moving(env):
+    robot = standin_robot(env.robot, load_cell("ur3-real"))
+    goal = robot.tcp_pose()
+    goal[0, 3] += 0.05
+    assert robot.start_move(goal)
+    return robot
+
+
+def test_an_observe_right_after_a_motion_is_of_a_frame_captured_after_it_ended(late_scene):
+    sim = late_scene.robot
+    robot = _start_moving(late_scene)
+    while robot.motion_state().moving:
+        robot.advance(0.05)
+    ended = robot.now()
+    delivered_now = sim.render().frame.rgb             # what arrives at this moment: captured 100 ms ago, mid-motion
+    obs = robot.observe()
+    at_rest = sim.render(age_s=0.0).frame.rgb
+    # The frame delivered as the motion is seen to end shows the arm still on its way (0.2 mm off here).
+    assert np.any(delivered_now != at_rest, axis=-1).mean() > 0.02
+    np.testing.assert_array_equal(obs.rgb, at_rest)
+    np.testing.assert_array_equal(obs.joint_positions, sim.joint_state()[0])
+    captured = robot.camera.frames * robot.camera.period
+    assert captured > ended
+    # It waited for that frame's delivery: the latency, and at most one frame period more.
+    assert 0.1 <= robot.now() - ended <= 0.1 + robot.camera.period + 2 * sim.world.dt
+
+
+def test_an_observe_while_moving_pairs_the_frame_with_the_joints_of_its_capture(late_scene):
+    sim = late_scene.robot
+    truth = []                                          # (time, joints) after every physics tick
+    late_scene.world.add_tick_listener(lambda tick: truth.append((sim.now(), sim.joint_state()[0])))
+    robot = _start_moving(late_scene)
+    robot.advance(0.3)
+    assert robot.motion_state().moving
+    obs = robot.observe()
+    captured = robot.camera.frames * robot.camera.period
+    assert robot.now() - captured >= 0.1
+    times, joints = np.array([t for t, _ in truth]), np.array([q for _, q in truth])
+    then = np.array([np.interp(captured, times, joints[:, j]) for j in range(joints.shape[1])])
+    np.testing.assert_allclose(obs.joint_positions, then, atol=1e-4)
+    np.testing.assert_allclose(obs.T_world_tcp, robot.kin.fk(obs.joint_positions), atol=1e-12)
+    assert np.max(np.abs(sim.joint_state()[0] - then)) > 0.01        # the joints now are far from those
 
 
 def test_the_real_ur_rtde_library_without_a_controller_fails_in_one_line():

@@ -2,9 +2,12 @@
 import numpy as np
 import pytest
 from conftest import offset_pose
+from rgbd_scene import SIZE, K, level_table, render
 
 from robots.errors import CompservoError
+from robots.protocol import Observation
 from robots.sim.scene_config import yaw_of
+from robots.sim.shapes import trapeze_outline
 from skills.servoing.alignment import AlignmentConfig, DemoView, align, clip_motion, servo_mask, tcp_motion_loss
 from skills.vision.flow import make_flow
 
@@ -121,3 +124,79 @@ def test_clip_motion_bounds_a_step():
     assert dp == pytest.approx(0.03) and dr == pytest.approx(np.deg2rad(40) * 0.3)
     np.testing.assert_allclose(clip_motion(T, offset_pose(T, (0.01, 0, 0), 2.0), 0.03, 0.3),
                                offset_pose(T, (0.01, 0, 0), 2.0))
+
+
+# The object gate, on synthetic views (tests/rgbd_scene.py) from a camera 0.3 m straight above a plain table.
+PLAIN_TRAPEZE = {"outline": trapeze_outline(), "height": 0.03, "xy": (0.0, 0.0), "yaw": 0.4, "rgb": (60, 110, 200)}
+SHIFT_PX = 0.02 * K[0, 0] / 0.27         # the trapeze's top (0.27 m from the camera) moved 2 cm along the image's x
+
+
+class ShiftFlow:
+    """A flow that moves every demo pixel by the same image shift: what a flow that lost a plain object does."""
+    name = "shift"
+
+    def flow(self, demo_rgb, live_rgb, prior=None):
+        return np.tile(np.float32([SHIFT_PX, 0.0]), (*demo_rgb.shape[:2], 1))
+
+
+def _views(live_objects: list[dict], demo_mask=None, live_depth=None, camera_z: float = 0.3):
+    """(DemoView of the trapeze at the table's origin, the live Observation of `live_objects`)."""
+    T_world_cam = np.linalg.inv(level_table(0.3))             # the table frame is the world; the TCP is the camera
+    demo, (mask,) = render([PLAIN_TRAPEZE], level_table(0.3), seed=1, noise=4.0)
+    live, _ = render(live_objects, level_table(0.3), seed=2, noise=4.0)
+    view = DemoView(demo.rgb, demo.depth, mask if demo_mask is None else demo_mask, K, T_world_cam, np.eye(4))
+    T_live = T_world_cam.copy()
+    T_live[2, 3] = camera_z                                   # where the arm says the camera is
+    obs = Observation(live.rgb, live.depth if live_depth is None else live_depth, T_live, 0.0, np.zeros(7),
+                      np.zeros(7), K, np.eye(4))
+    return view, obs
+
+
+GATED = AlignmentConfig(prealign="never")
+
+
+def test_a_fit_onto_the_object_passes_the_object_gate():
+    view, obs = _views([{**PLAIN_TRAPEZE, "xy": (0.02, 0.0)}])
+    a = align(view, obs, ShiftFlow(), GATED)
+    assert a.success, a.reason
+    assert a.object_coverage > 0.9
+    assert a.T_world_tcp_goal[:3, 3] == pytest.approx(obs.T_world_tcp[:3, 3] + [0.02, 0, 0], abs=2e-3)
+
+
+def test_a_fit_onto_a_patch_of_plain_table_fails_the_object_gate():
+    """The trapeze lies elsewhere; the shifted mask lands on bare table. The fit is consistent (the trapeze's top
+    matched to the table 3 cm lower) and the plain colours pass the photometric gate: only depth tells."""
+    view, obs = _views([{**PLAIN_TRAPEZE, "xy": (-0.06, 0.05)}])
+    ungated = align(view, obs, ShiftFlow(), AlignmentConfig(prealign="never", object_gate=False))
+    assert ungated.success, ungated.reason
+    a = align(view, obs, ShiftFlow(), GATED)
+    assert not a.success and "no object under the aligned demo mask" in a.reason and "patch of table" in a.reason
+    assert a.object_coverage < 0.05
+    np.testing.assert_array_equal(a.T_world_tcp_goal, obs.T_world_tcp)      # a failure asks for no motion
+
+
+@pytest.mark.parametrize("case", ["no live depth", "demo mask not standing", "live plane not the demo's table"])
+def test_the_object_gate_says_nothing_where_depth_cannot_tell(case):
+    """Without live depth (nearer than the minimum range), on a demo mask depth does not see standing (a flat
+    surface that fills the view is taken for the table), or where the live view's lowest plane is not where the
+    camera's motion puts the demo's table (a lid filling a close view; here the arm's height is off by 3 cm)."""
+    live = [{**PLAIN_TRAPEZE, "xy": (-0.06, 0.05)}]
+    flat = np.zeros((SIZE, SIZE), bool)
+    flat[20:60, 20:70] = True                                 # a patch of the demo's table
+    kwargs = {"no live depth": dict(live_depth=np.zeros((SIZE, SIZE), np.float32)),
+              "demo mask not standing": dict(demo_mask=flat),
+              "live plane not the demo's table": dict(camera_z=0.33)}[case]
+    view, obs = _views(live, **kwargs)
+    a = align(view, obs, ShiftFlow(), GATED)
+    assert a.success, a.reason
+    assert a.object_coverage is None
+
+
+def test_a_converged_sim_fit_covers_the_object(keyframe_scene):
+    """The realistic D435 in the simulator: a correct fit's aligned mask lies on the shape."""
+    env, view, T_kf = keyframe_scene
+    env.robot.move_to(offset_pose(T_kf, (0.01, -0.008, 0.005), 4.0))
+    env.robot.await_current_frame()
+    a = align(view, env.robot.observe(), make_flow("dis"))
+    assert a.success, a.reason
+    assert a.object_coverage > 0.9

@@ -1,11 +1,11 @@
 """Sequence tracking: threshold growth, budgets, and short end-to-end servos in sim."""
 import numpy as np
 import pytest
-from conftest import offset_pose
 
 from executive.evaluation.recording import record_demo
 from executive.evaluation.servo_check import ServoCheckConfig, servo_check
 from robots.errors import CompservoError
+from robots.protocol import MIN_HOLD_OPENING, gripper_holding
 from robots.sim.tasks import make_env
 from robots.sim.scene_config import yaw_of
 from skills.memory import Part, partition
@@ -62,6 +62,76 @@ def test_failed_fits_end_the_part_without_moving(demo_and_scene):
             kf.depth = d
     assert result.status is Status.FAILURE and "alignment failed 2 times" in result.reason
     np.testing.assert_allclose(env.robot.tcp_pose(), before, atol=1e-9)
+
+
+def keyframe(demo, name: str) -> int:
+    return [kf.name for kf in demo.keyframes].index(name)
+
+
+def test_a_recorded_close_on_nothing_fails_the_part_and_an_open_does_not(demo_and_scene):
+    env, demo, _ = demo_and_scene
+    env.reset(seed=0)                                   # at home: nothing between the open fingers
+    k = keyframe(demo, "gripper_close")
+    result = PartServo(env.robot, demo, Part("d", 1, ("grasp",), k, k), make_flow("dis")).run()
+    assert result.status is Status.FAILURE
+    assert result.reason == "keyframe gripper_close: the fingers closed on nothing"
+    assert env.robot.gripper_opening() < MIN_HOLD_OPENING
+    k = keyframe(demo, "gripper_open")                  # opens an empty hand: nothing to miss
+    result = PartServo(env.robot, demo, Part("d", 2, ("insert",), k, k), make_flow("dis")).run()
+    assert result.status is Status.SUCCESS, result.reason
+
+
+def test_a_recorded_close_on_the_shape_goes_on(demo_and_scene):
+    env, demo, _ = demo_and_scene
+    env.reset(seed=0)                                   # the demo's own scene: its grasp pose holds the shape
+    assert env.robot.move_to(demo.tcp_poses[demo.keyframes[keyframe(demo, "pre_grasp")].frame])
+    assert env.robot.move_linear(demo.tcp_poses[demo.keyframes[keyframe(demo, "grasp")].frame])
+    k = keyframe(demo, "gripper_close")
+    result = PartServo(env.robot, demo, Part("d", 1, ("grasp",), k, k + 1), make_flow("dis")).run()
+    assert result.status is Status.SUCCESS, result.reason
+    assert gripper_holding(env.robot.gripper_opening(), env.robot.max_gripper_opening)
+
+
+class RefusingRobot:
+    """The scene's robot, but its first `refusals` arm goals are not reachable (all of them with None)."""
+
+    def __init__(self, robot, refusals: int | None = None):
+        self._robot, self.refusals, self.refused = robot, refusals, 0
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+    def start_move(self, T_world_tcp, linear=False):
+        if self.refusals is None or self.refused < self.refusals:
+            self.refused += 1
+            return False
+        return self._robot.start_move(T_world_tcp, linear=linear)
+
+
+def test_an_unreachable_feed_forward_aligns_from_where_the_arm_is(demo_and_scene):
+    env, demo, _ = demo_and_scene
+    env.reset(seed=0)                                   # at home, where the demo started
+    robot = RefusingRobot(env.robot, refusals=1)        # the dead-reckoned move to locate_high
+    servo = PartServo(robot, demo, Part("d", 0, ("locate",), 0, keyframe(demo, "locate_high")), make_flow("dis"))
+    result = servo.run()
+    assert robot.refused == 1
+    assert result.status is Status.SUCCESS, result.reason
+    assert result.unreachable_feed_forward == ["locate_high"] and result.alignments
+
+
+def test_unreachable_alignment_and_skip_goals_still_fail_the_part(demo_and_scene):
+    env, demo, _ = demo_and_scene
+    env.reset(seed=0)
+    robot = RefusingRobot(env.robot)                    # no goal is reachable
+    result = PartServo(robot, demo, Part("d", 0, ("locate",), 0, keyframe(demo, "locate_high")),
+                       make_flow("dis")).run()
+    assert result.status is Status.FAILURE and result.reason == "keyframe locate_high: servo goal is not reachable"
+    assert result.unreachable_feed_forward == ["locate_high"] and len(result.alignments) == 1
+    # A skip keyframe has no view to align to: its recorded motion is the only way there.
+    k = keyframe(demo, "grasp")
+    result = PartServo(robot, demo, Part("d", 1, ("grasp",), k, k + 1), make_flow("dis")).run()
+    assert result.status is Status.FAILURE
+    assert result.reason == "keyframe gripper_close: recorded motion is not reachable"
 
 
 @pytest.mark.slow

@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import subprocess
 import sys
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from robots.errors import CompservoError
 from robots.sim.camera import WristCamera
@@ -96,11 +98,11 @@ def test_the_cli_reports_a_bad_profile_in_one_line_with_exit_2(tmp_path):
 def test_shipped_profiles_load_and_every_realistic_number_names_its_source(name):
     prof = load_profile(name)
     assert prof.name == name
-    if name == "realistic":
+    if name in ("realistic", "plain"):
         for section, body in prof.values().items():
             for key in body or {}:
                 src = prof.sources.get(f"{section}.{key}", "") or prof.sources.get(section, "")
-                assert src, f"realistic.yaml: {section}.{key} has no source comment"
+                assert src, f"{name}.yaml: {section}.{key} has no source comment"
 
 
 def _render(env):
@@ -203,3 +205,141 @@ def test_scaling_one_factor_leaves_the_others_alone():
     assert base.scaled(distractors=4).scene.distractors == (4, 4)
     with pytest.raises(CompservoError, match="unknown realism factor"):
         base.scaled(glare=1.0)
+
+
+# --- issue 22: the model fixes, each against its source ---------------------------------------------------------
+K_SIM = np.array([[FX_RENDER, 0.0, 127.5], [0.0, FX_RENDER, 127.5], [0.0, 0.0, 1.0]])
+
+
+def test_demos_share_the_session_mount_and_episodes_add_their_own_remount():
+    harsh = load_profile("harsh")
+    demos = [Realism(harsh, "ur3", s, np.eye(4), K_SIM, demonstration=True) for s in (1, 2)]
+    episodes = [Realism(harsh, "ur3", s, np.eye(4), K_SIM) for s in (1, 2)]
+    assert np.array_equal(demos[0].T_tcp_cam, demos[1].T_tcp_cam)            # one session, one mount
+    assert np.array_equal(demos[0].T_tcp_cam, episodes[0].T_tcp_cam_session)
+    assert not np.array_equal(episodes[0].T_tcp_cam, episodes[1].T_tcp_cam)
+    for demo, episode in zip(demos, episodes):
+        # The episode's camera is the demo's, re-mounted by the episode's own draw; nothing else differs.
+        assert np.allclose(np.linalg.inv(demo.T_tcp_cam) @ episode.T_tcp_cam, episode.remount, atol=1e-12)
+        assert np.linalg.norm(episode.remount[:3, 3]) > 1e-4
+        assert demo.light == episode.light and demo.gain == episode.gain and np.array_equal(demo.K, episode.K)
+        assert demo.truth()["demonstration"] and not episode.truth()["demonstration"]
+        demo.end_demonstration()                     # a keyframe recorded as a demo, then servoed to as an episode
+        assert np.array_equal(demo.T_tcp_cam, episode.T_tcp_cam) and not demo.truth()["demonstration"]
+
+
+def test_the_remount_spread_is_the_profile_s():
+    harsh = load_profile("harsh")
+    c = harsh.calibration
+    remounts = [Realism(harsh, "ur3", s, np.eye(4), K_SIM).remount for s in range(600)]
+    t_mm = np.array([T[:3, 3] for T in remounts]) * 1e3
+    r_deg = np.rad2deg([Rotation.from_matrix(T[:3, :3]).as_rotvec() for T in remounts])
+    # 600 draws per axis: the std is known to ~3 %.
+    assert np.allclose(t_mm.std(axis=0), c.remount_translation_mm, rtol=0.1)
+    assert np.allclose(r_deg.std(axis=0), c.remount_rotation_deg, rtol=0.1)
+    assert np.allclose(t_mm.mean(axis=0), 0.0, atol=0.2)
+    assert np.all(Realism(load_profile("realistic"), "ur3", 4, np.eye(4), K_SIM).remount == np.eye(4))
+
+
+@pytest.mark.slow
+def test_the_recorder_resets_as_a_demonstration_on_the_session_mount(monkeypatch):
+    from executive.evaluation import recording
+    monkeypatch.setattr(recording, "run_expert", lambda env, **_: {"success": False, "failed_at": "stub"})
+    env = make_env("shape_sort", "ur3", realism="harsh")
+    try:
+        mounts = []
+        for seed in (21, 22):
+            assert recording.record_demo(env, seed)[0] is None
+            assert env.realism.demonstration and not env.truth.distractor_ids
+            mounts.append(env.realism.T_tcp_cam.copy())
+        env.reset(seed=22)
+        episode = env.realism.T_tcp_cam.copy()
+    finally:
+        env.close()
+    assert np.array_equal(mounts[0], mounts[1])
+    assert not np.allclose(mounts[1], episode, atol=1e-6)
+
+
+def _neutral_patch(light: dict) -> np.ndarray:
+    """TinyRenderer's image of a neutral grey floor seen from above under `light` (nothing casts a shadow)."""
+    import pybullet as p
+    client = p.connect(p.DIRECT)
+    try:
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[1, 1, 0.01], rgbaColor=[0.6, 0.6, 0.6, 1],
+                                  physicsClientId=client)
+        p.createMultiBody(0, -1, vis, basePosition=[0, 0, -0.01], physicsClientId=client)
+        view = p.computeViewMatrix([0, 0, 0.4], [0, 0, 0], [0, 1, 0])
+        proj = p.computeProjectionMatrixFOV(42.8, 1.0, 0.02, 2.0)
+        _, _, rgba, _, _ = p.getCameraImage(64, 64, view, proj, renderer=p.ER_TINY_RENDERER, **light,
+                                            physicsClientId=client)
+    finally:
+        p.disconnect(client)
+    return np.asarray(rgba, np.uint8).reshape(64, 64, 4)[..., :3]
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_auto_white_balance_makes_a_neutral_patch_neutral_under_a_warm_light(seed):
+    base = load_profile("realistic")
+    warm = dataclasses.replace(base, lighting=dataclasses.replace(base.lighting, colour_temperature_k=(3000, 3000)))
+    r = Realism(warm, "ur3", seed, np.eye(4), K_SIM)
+    raw = _neutral_patch(r.light)
+    rgb, _ = r.measure(raw, np.full(raw.shape[:2], 0.4, np.float32))
+
+    def chroma(img):
+        linear = ((img[8:-8, 8:-8].reshape(-1, 3).astype(float) / 255.0) ** 2.2).mean(axis=0)
+        return linear / linear[1]
+    assert chroma(raw)[2] < 0.8                          # unbalanced, a 3000 K light casts far beyond the residual
+    residual = r.white_balance / r.white_balance[1]
+    assert np.allclose(chroma(rgb) / residual, 1.0, atol=0.02)    # balanced up to the residual drawn
+    w = base.colour.white_balance
+    assert np.all(np.abs(chroma(rgb) - 1.0) <= (1 + w) / (1 - w) - 1 + 0.02)
+
+
+@pytest.mark.parametrize("gain", [4.0, 6.0])
+def test_colour_noise_is_the_emva_sigma_over_the_root_of_the_native_pixels_averaged(gain):
+    r = Realism(load_profile("realistic"), "ur3", 0, np.eye(4), K_SIM)
+    model = r.colour_model
+    # The frame is the 1920x1080 image's 1080 rows cropped and resized to 256: (1080/256)^2 native pixels each.
+    assert model.native_pixels == pytest.approx((1080 / 256) ** 2, rel=0.03)
+    grey = 128
+    out = model.apply(np.full((256, 256, 3), grey, np.uint8), 1.0, np.ones(3), 0.0, gain, np.random.default_rng(0))
+    linear = (grey / 255) ** 2.2
+    electrons = linear * model.full_well_e / gain
+    sigma_linear = np.sqrt(electrons + model.read_noise_e ** 2) / np.sqrt(model.native_pixels) * gain / model.full_well_e
+    sigma_grey = 255 / 2.2 * linear ** (1 / 2.2 - 1) * sigma_linear   # through the display gamma
+    expected = np.sqrt(sigma_grey ** 2 + 1 / 12)                        # and the rounding to 8 bits
+    measured = out.astype(float).std()
+    assert measured == pytest.approx(expected, rel=0.04)
+    assert measured < 0.5 * np.sqrt((sigma_grey * np.sqrt(model.native_pixels)) ** 2 + 1 / 12)   # not per pixel
+
+
+def test_the_depth_scale_bias_shows_in_measured_depth_at_the_drawn_scale():
+    prof = load_profile("realistic")
+    scales = []
+    for robot in ("ur3", "iiwa"):
+        r = Realism(prof, robot, 0, np.eye(4), K_SIM)
+        depth, grey = _flat(0.4)
+        _, measured = r.measure(np.repeat(grey[..., None], 3, axis=2).astype(np.uint8), depth)
+        ratio = float(np.mean(measured[measured > 0] / 0.4))
+        assert ratio == pytest.approx(r.depth_scale, abs=5e-4)
+        assert r.truth()["depth_scale"] == pytest.approx(r.depth_scale)
+        scales.append(r.depth_scale)
+    assert max(abs(s - 1) for s in scales) > 0.005      # the bias is there at the source's scale
+    # One bias per camera, drawn like the mount: its spread over many cameras is the profile's.
+    many = [Realism(prof, f"robot{i}", 0, np.eye(4), K_SIM).depth_scale for i in range(500)]
+    assert np.std(many) == pytest.approx(prof.depth.scale_error, rel=0.1)
+    assert Realism(prof, "ur3", 0, np.eye(4), K_SIM).depth_scale == Realism(prof, "ur3", 9, np.eye(4), K_SIM).depth_scale
+
+
+def test_plain_is_realistic_with_a_plain_table_plain_shapes_and_no_distractors():
+    plain, realistic = load_profile("plain"), load_profile("realistic")
+    a, b = plain.values(), realistic.values()
+    differ = {(s, k) for s in b for k in (b[s] or {}) if a[s][k] != b[s][k]}
+    assert differ == {("scene", "table"), ("scene", "objects"), ("scene", "distractors")}
+    assert (plain.scene.table, plain.scene.objects, plain.scene.distractors) == ("plain", "plain", (0, 0))
+    r = subprocess.run([sys.executable, "-m", "executive.cli", "realism", "show", "plain", "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    shown = json.loads(r.stdout)
+    assert shown["name"] == "plain" and shown["sections"]["scene"]["table"]["value"] == "plain"
+    assert "Calvert" in shown["sections"]["depth"]["scale_error"]["source"]

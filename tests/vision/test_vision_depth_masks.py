@@ -4,60 +4,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
-from robots.camera import CameraFrame, backproject_image
+from rgbd_scene import D435, K, SIZE, render, tilted_table
+
+from robots.camera import CameraFrame
 from robots.errors import CompservoError
-from robots.sim.profiles import load_profile
 from robots.sim.tasks import make_env
 from skills.vision.depth_masks import depth_mask, fit_table_plane
 
-SIZE = 256
-K = np.array([[300.0, 0.0, 128.0], [0.0, 300.0, 127.0], [0.0, 0.0, 1.0]])
-TABLE_COLOUR = (150, 120, 90)
-D435 = load_profile("realistic").depth
-
-
-def _table_pose(distance: float = 0.3) -> np.ndarray:
-    """T_cam_table: the table's z axis points at the camera, tilted 12 and 5 degrees off the optical axis."""
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_euler("xyz", [180 + 12, 5, 20], degrees=True).as_matrix()
-    T[:3, 3] = [0.01, -0.02, distance]
-    return T
-
 
 def _render(boxes: list[dict], table_distance: float = 0.3, seed: int = 0):
-    """(CameraFrame, [true mask of each box]): exact ray casting, then the D435 model's noise, holes and shadows.
-
-    A box is {"xy": table-frame centre, "size": (x, y, z) metres, "yaw": rad, "rgb": colour}.
-    """
-    rng = np.random.default_rng(seed)
-    T_cam_table = _table_pose(table_distance)
-    rays = backproject_image(np.ones((SIZE, SIZE)), K)                  # depth 1 along each pixel's ray
-    up, origin = T_cam_table[:3, 2], T_cam_table[:3, 3]
-    depth = (up @ origin) / (rays @ up)                                 # the table plane along each ray
-    rgb = np.clip(np.array(TABLE_COLOUR) + rng.normal(0, 12, (SIZE, SIZE, 3)), 0, 255)
-    hits = []
-    for box in boxes:
-        half = np.asarray(box["size"]) / 2
-        T_table_box = np.eye(4)
-        T_table_box[:3, :3] = Rotation.from_euler("z", box.get("yaw", 0.0)).as_matrix()
-        T_table_box[:3, 3] = [*box["xy"], half[2]]
-        T_box_cam = np.linalg.inv(T_cam_table @ T_table_box)
-        o = T_box_cam[:3, 3]                                            # the camera centre in the box frame
-        d = rays @ T_box_cam[:3, :3].T
-        with np.errstate(divide="ignore", invalid="ignore"):           # slab test for a ray against the box
-            t1, t2 = (-half - o) / d, (half - o) / d
-        entry = np.nanmax(np.minimum(t1, t2), axis=-1)
-        leave = np.nanmin(np.maximum(t1, t2), axis=-1)
-        hit = (entry <= leave) & (entry > 0) & (entry < depth)
-        depth = np.where(hit, entry, depth)
-        rgb[hit] = np.clip(np.array(box["rgb"]) + rng.normal(0, 12, (int(hit.sum()), 3)), 0, 255)
-        hits = [h & ~hit for h in hits] + [hit]
-    rgb = rgb.astype(np.uint8)
-    grey = rgb.astype(np.float32) @ np.array([0.299, 0.587, 0.114], np.float32)
-    measured = D435.apply(depth.astype(np.float32), grey, K[0, 0], rng)
-    return CameraFrame(rgb, measured, K), hits
+    """(CameraFrame, [true mask of each box]) of boxes on the tilted table (tests/rgbd_scene.py)."""
+    return render(boxes, tilted_table(table_distance), seed)
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
@@ -84,7 +42,7 @@ def test_a_box_on_a_tilted_noisy_table_gets_its_mask():
 def test_the_plane_fit_finds_the_tilted_table_and_its_noise():
     frame, _ = _render([BLUE_BOX])
     plane = fit_table_plane(frame.depth, K)
-    T = _table_pose()
+    T = tilted_table()
     up = T[:3, 2]
     assert np.degrees(np.arccos(min(1.0, abs(plane.normal @ up)))) < 0.3
     assert plane.offset == pytest.approx(-up @ T[:3, 3], abs=5e-4)   # the camera's height above the table
@@ -122,7 +80,7 @@ def test_the_table_is_the_lowest_plane_even_under_a_larger_slab():
     frame, (slab_mask, box_mask) = _render([slab, box])
     assert slab_mask.sum() > 0.5 * (frame.depth > 0).sum()
     plane = fit_table_plane(frame.depth, K)
-    T = _table_pose()
+    T = tilted_table()
     assert plane.offset == pytest.approx(-T[:3, 2] @ T[:3, 3], abs=5e-4)
     assert _iou(depth_mask(frame, hint=_centre_pixel(box_mask)), box_mask) >= 0.9
 

@@ -4,9 +4,10 @@
 # run under this profile; they are not tuned to make a result, and must not be.
 name: realistic
 description: >
-  A D435 on the wrist of a UR-3 / iiwa in a lab: active-stereo depth with z^2 noise, holes and 1 mm steps; sensor
-  noise, exposure and white balance; a light drawn per episode; a camera mount and intrinsics off the calibration;
-  arm repeatability and latency; a table drawn per episode, wooden-looking shapes and up to 3 distractors.
+  A D435 on the wrist of a UR-3 / iiwa in a lab: active-stereo depth with z^2 noise, holes, 1 mm steps and a
+  depth-scale bias; sensor noise, exposure and auto white balance; colour frames 60-140 ms late; a light drawn per
+  episode; a camera mount and intrinsics off the calibration; arm repeatability and command latency; a table drawn
+  per episode, wooden-looking shapes and up to 3 distractors.
 depth:
   # D435 in its recommended depth mode, 848x480 at 30 fps (librealsense wiki "D400 Series Visual Presets").
   baseline: 0.050          # m; Keselman et al., "Intel RealSense Stereoscopic Depth Cameras" (arXiv:1705.05548) and Intel's tuning whitepaper: 50 mm
@@ -19,10 +20,19 @@ depth:
   edge_band_px: 1          # px; assumption: the D4 invalidates mixed-surface matches at depth steps, seen as 1-2 px rims of zeros in D435 images
   edge_jump: 0.04          # relative depth step between neighbours treated as a discontinuity; assumption (a 1 cm step at 0.25 m)
   occlusion_shadow: true   # the left imager is the reference; what the right imager cannot see has no depth (D400 data sheet, "Invalid Depth Band")
-  dark_level: 20.0         # grey level; assumption: very dark surfaces return little of the 850 nm pattern (librealsense support, issue #6834, qualitative)
-  dark_invalid: 0.3        # probability; assumption (no published dropout rate)
+  # Dark surfaces absorb the 850 nm pattern and lose depth: "dark grey or black absorbs light ... the darker the color
+  # shade ... the less depth detail" (Intel support, realsense-ros issue #2789); glossy black ABS parts were invisible
+  # to a D415 (librealsense issue #8225). Both qualitative, and a matte black surface can match well (librealsense
+  # issue #6834), so the dropout is partial. The visible grey level stands in for the IR reflectance (assumption).
+  dark_level: 20.0         # grey level; assumption: only near-black surfaces (the sources above, qualitative)
+  dark_invalid: 0.3        # probability; assumption (no published dropout rate; partial, as #6834 says black can match)
   specular_level: 250.0    # grey level; highlights saturate the IR imagers; assumption
   specular_invalid: 0.5    # probability; assumption
+  # Depth-scale bias, one per camera (drawn once per robot, like the mount): a camera whose calibrated f*B is off by a
+  # fraction reads every depth off by it. An out-of-the-box D435 averaged 980.70 mm over 10^6 readings of a target at
+  # 1000 mm, 1.93 % short (M. Calvert, "Improving the depth map accuracy of RealSense cameras by an order of
+  # magnitude", calvert.ch, 2018). One camera: taking its error as one std is an assumption.
+  scale_error: 0.019       # relative std (the measurement above)
 colour:
   # The D435's colour imager is an OmniVision OV2740 (1920x1080, ~1.4 um pixels, rolling shutter; FRAMOS D435e manual).
   # EMVA 1288 noise model: shot noise (variance = electrons) plus read noise, scaled by the gain.
@@ -30,8 +40,24 @@ colour:
   read_noise_e: 2.5        # electrons RMS; assumption, same reason
   gain: [1.0, 2.0]         # analog gain drawn per episode; auto-exposure indoors; assumption
   exposure: [0.85, 1.15]   # residual brightness of auto-exposure between episodes; assumption
-  white_balance: 0.05      # per-channel gain 1 +- 0.05: residual auto white balance; assumption
+  # White balance, model (a): the D435 streams colour with auto white balance on (librealsense issue #9152 turns it
+  # off through enable_auto_white_balance), so the camera divides out the light's tint. Its estimate is the known
+  # illuminant, the colour a neutral surface facing up takes under TinyRenderer's light (the table, most of every
+  # view), as a stand-in for the AWB's own estimate: grey-world on these frames would take the brown table for the
+  # light's colour. TinyRenderer leaves its ambient white, so shadows and faces turned from a warm light stay cooler.
+  white_balance: 0.05      # per-channel gain 1 +- 0.05 left after the balance: residual auto white balance; assumption
   blur_sigma_px: [0.3, 0.7]  # px at 256x256; the fixed-focus f/2.0 lens (FRAMOS D435e manual) is slightly soft at 0.2-0.3 m; assumption
+  # Noise at the sensor's scale: the frame is the 1920x1080 image, streamed at 848x480 (the colour modes are the whole
+  # 16:9 field scaled: Fx 306.2 px at 424x240 is a third of 918.6 at 1280x720, librealsense issue #7300), centre-cropped
+  # to its 480 rows and resized to 256x256 (robots/real/realsense.py), so (1080/256)^2 = 17.8 native pixels average
+  # into one frame pixel and the noise std falls by their square root. The simulator computes it from focal lengths,
+  # (native_focal_px / frame fx)^2 = (1370/326.6)^2 = 17.6, fx from the 42.8 deg vertical FOV at 256 px (ROBOT.yaml).
+  native_focal_px: 1370    # px at 1920x1080; factory colour Fx at 1280x720 of a D435i, 908.8 px (realsense-ros issue #2456), and a D435, 918.6 px (librealsense issue #7300), x 1.5
+  # seconds from exposure to the host, drawn per episode: a frame shows the world that long ago. Intel (librealsense
+  # issue #1242, 2018): the RGB stream has the most latency, 100-140 ms on Windows, less on Linux; librealsense's
+  # latency tool (issue #4955) measured 85-133 ms at 30 fps on a D415 (424x240 to 640x480); realsense-ros issue
+  # #2686: ~66 ms mean RGB latency on a D435.
+  latency_s: [0.06, 0.14]
 lighting:
   direction_cone_deg: 30   # the main light within 30 deg of the nominal direction: another lamp or window; assumption
   colour_temperature_k: [3000, 6500]  # K; lamps from warm to daylight white (EN 12464-1 groups: < 3300, 3300-5300, > 5300 K)
@@ -44,15 +70,17 @@ calibration:
   # A wrist RGB camera calibrated from a printed board does worse; assumption: 1 mm and 0.25 deg per axis.
   mount_translation_mm: 1.0   # std per axis, per robot (assumption above)
   mount_rotation_deg: 0.25    # std per axis, per robot (assumption above)
-  remount_translation_mm: 0.0   # the camera stays on the robot between demos and episodes
+  remount_translation_mm: 0.0   # the camera stays on the robot between the demos' session and the episodes
   remount_rotation_deg: 0.0     # as remount_translation_mm
-  focal_error: 0.004       # relative; "a fraction of a percent": factory intrinsics are unpublished; one D435 read 1.9 % short at 1 m (M. Calvert's blog); assumption 0.4 %
+  # Intel publishes no accuracy for the factory colour intrinsics (the 1.9 % once cited here is a depth-scale error:
+  # depth.scale_error). Assumption: 0.4 % of fx (5.5 px at 1920 wide, 1.3 px at 256), a fraction of a percent.
+  focal_error: 0.004       # relative std of fx, fy per robot (assumption above)
   principal_point_px: 1.0  # px at 256x256; assumption
 actuation:
   repeatability_mm:        # ISO 9283 pose repeatability
     ur3: 0.1               # UR3 (CB3) technical specifications: +-0.1 mm
     iiwa: 0.15             # KUKA LBR iiwa 14 R820 specification: +-0.15 mm
-  latency_s: 0.033         # one camera frame at 30 fps (the depth mode above) between the image and the command taking effect
+  latency_s: 0.033         # one camera frame at 30 fps (the depth mode above) between the image and the command taking effect (the image's own: colour.latency_s)
 scene:
   table: varied            # texture (wood, noise or speckle) drawn per episode: another table cover, another day
   table_colour_jitter: 25  # grey levels per channel around the nominal table colour; assumption
