@@ -112,7 +112,7 @@ def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) 
             t["physics"].append(t5 - t_moving)
             t["compute"].append((t2 - t1) + (t4 - t2))
             # Near: plain flow sufficed. Far: the flow needed a coarse prior (first steps from a far start).
-            far = a.prior.split("+")[0] in ("object", "scene")
+            far = a.prior.split("+")[0] != "none"
             t["compute_far" if far else "compute_near"].append((t2 - t1) + (t4 - t2))
             if a.loss < tcfg.threshold:
                 break

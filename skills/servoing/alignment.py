@@ -25,12 +25,13 @@ from scipy.spatial.transform import Rotation
 
 from robots.errors import CompservoError
 from robots.protocol import Observation
-from robots.camera import CameraFrame, backproject
+from robots.camera import CameraFrame
+from skills.vision.candidate_prior import candidate_prior
 from skills.vision.candidates import object_coverage, objects_in_view
-from skills.vision.correspondence import Correspondences, correspondences
+from skills.vision.correspondence import correspondences, planar_correspondences
 from skills.vision.depth_masks import TableObjects
 from skills.vision.flow import FlowBackend
-from skills.vision.global_motion import SceneMotion, object_similarity
+from skills.vision.global_motion import SceneMotion, compose_flow, object_similarity
 from skills.vision.masks import mask_window
 from skills.vision.photometric import median_match_error
 from skills.vision.rigid import RigidFit, ransac_rigid, ransac_yaw
@@ -59,6 +60,8 @@ class AlignmentConfig:
     # The object prior searches the demo object's yaw within ±30°; when nothing matches, a last resort searches
     # any yaw (~0.1 s). False keeps the ±30° search only, like a servo without it (the e1 ablation).
     any_yaw_prior: bool = True
+    # The demo object's best depth candidate in the live view as the first prior (skills/vision/candidate_prior.py).
+    candidate_prior: bool = True
     # The matches must look like the demo object. A flow that found no object (the robot fed forward to where the
     # demo's shape lay; the live shape lies elsewhere) still fits consistently: table texture under the old
     # outline, explained as a move of the object's height. Median grey-level differences of the inlier matches
@@ -118,7 +121,7 @@ class DemoView:
     T_world_tcp: np.ndarray      # the demo's TCP pose there (only its orientation is used, for gravity)
     T_tcp_cam: np.ndarray
     # Depth of the masked surface (metres) when the keyframe's own depth is missing or sparse: used where neither
-    # view has depth at the mask (closer than the camera's minimum range), see `_planar_correspondences`.
+    # view has depth at the mask (closer than the camera's minimum range), see `correspondence.planar_correspondences`.
     depth_prior: float | None = None
 
     @cached_property
@@ -201,19 +204,29 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         # yaw range, few demos): the search over any yaw (~0.1 s) comes before the scene's motion, because the
         # scene prior aligns the table and the sorter, and the flow then fits the table texture where the shape
         # lay in the demo (consistently, so the fit is trusted, and the grasp misses).
-        priors = [("object", lambda: object_similarity(g0, view.mask, g1))]
+        # Depth's candidates first: cheap (a few ms) and blind to texture, where the appearance priors see nothing
+        # on a plain shape on a plain table.
+        priors = [("candidate", lambda: _candidate_prior(view, obs, live_objects))] if config.candidate_prior else []
+        priors.append(("object", lambda: object_similarity(g0, view.mask, g1)))
         if config.any_yaw_prior:
             priors.append(("object-any-yaw", lambda: object_similarity(g0, view.mask, g1, max_angle_deg=180.0,
                                                                       scales=ANY_YAW_SCALES)))
         priors.append(("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1)))
+        outline = None
         for name, estimate in priors:
             t = time.perf_counter()
             S = estimate()
             prior_time += time.perf_counter() - t
             if S is not None:
                 attempts.append(attempt(S, name))
+                outline = S if name == "candidate" else outline
                 if trusted():
                     break
+        # A plain object gives DIS nothing to follow inside its outline: when no flow gave a fit, the outlines'
+        # own fit stands in for the flow. Last, as its matches agree by construction (inlier ratio ~1), whether
+        # the outline was laid on right or not (a trapeze turned half round overlaps it almost as well).
+        if outline is not None and not any(a.success for a in attempts):
+            attempts.append(attempt(outline, "outline"))
     if not attempts:
         return _failed("no coarse motion prior could be found for the flow", obs, 0)
     good = [a for a in attempts if a.success]
@@ -233,6 +246,12 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
     return out
 
 
+def _candidate_prior(view: DemoView, obs: Observation, live_objects) -> np.ndarray | None:
+    found = candidate_prior(CameraFrame(view.rgb, view.depth, view.K), view.mask, view.table_objects,
+                            CameraFrame(obs.rgb, obs.depth, obs.intrinsics), live_objects())
+    return None if found is None else found.S
+
+
 def _cropped_flow(demo_rgb: np.ndarray, live_rgb: np.ndarray, mask: np.ndarray, flow: FlowBackend,
                   margin: int) -> np.ndarray:
     """Flow on the same window of both images (flow is unchanged by a common crop); NaN outside the window."""
@@ -249,7 +268,9 @@ def _cropped_flow(demo_rgb: np.ndarray, live_rgb: np.ndarray, mask: np.ndarray, 
 def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBackend, config: AlignmentConfig,
                 prior: np.ndarray | None, prior_name: str) -> Alignment:
     t0 = time.perf_counter()
-    if prior is None and config.flow_crop_margin > 0:
+    if prior_name == "outline":                      # the prior's motion itself, no flow
+        uv = compose_flow(prior, np.zeros(view.mask.shape + (2,), np.float32))
+    elif prior is None and config.flow_crop_margin > 0:
         uv = _cropped_flow(view.rgb, obs.rgb, view.mask, flow, config.flow_crop_margin)
     else:
         uv = flow.flow(view.rgb, obs.rgb, prior=prior)
@@ -258,7 +279,8 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
                            max_points=config.max_points, rng=config.seed)
     timings = {"flow": t1 - t0}
     if len(corr) < config.min_points:
-        planar = _planar_correspondences(view, mask, obs, uv, config)
+        planar = planar_correspondences(view.depth, mask, view.K, uv, obs.intrinsics, view.depth_prior,
+                                        config.min_points, config.max_points, config.seed)
         if planar is not None:
             corr, prior_name = planar, f"{prior_name}+planar"
     if len(corr) < config.min_points:
@@ -330,53 +352,6 @@ def _object_gate(a: Alignment, view: DemoView, obs: Observation, config: Alignme
                   a.fit, a.timings)
     out.prior, out.object_coverage, out.photometric = a.prior, a.object_coverage, a.photometric
     return out
-
-
-def _planar_correspondences(view: DemoView, mask: np.ndarray, obs: Observation, uv: np.ndarray,
-                            config: AlignmentConfig) -> Correspondences | None:
-    """Correspondences without measured depth: the masked surface taken as a plane facing the camera.
-
-    Below an active-stereo camera's minimum range (a close-up before a grasp or at an insertion) neither view has
-    depth at the mask. The flow still gives the image motion; a 2-D similarity fitted to it (RANSAC) gives the
-    scale change, so the demo side is lifted at the keyframe's depth prior z (its own masked median when it has
-    depth: the live view may be the one too close) and the live side at z / scale. The
-    4-DoF servo then moves as image-based visual servoing with an estimated depth does: the estimate only scales
-    the steps, and where the flow is zero the views match whatever z was. None when the flow cannot support it.
-    """
-    z_prior = view.depth_prior
-    if z_prior is None:
-        z = view.depth[mask]
-        z = z[np.isfinite(z) & (z > 0)]
-        if z.size < config.min_points:
-            return None
-        z_prior = float(np.median(z))
-    v, u = np.nonzero(mask)
-    f = uv[v, u]
-    ok = np.all(np.isfinite(f), axis=1)
-    h, w = mask.shape
-    lu, lv = u + f[:, 0], v + f[:, 1]
-    ok &= (lu >= 0) & (lu <= w - 1) & (lv >= 0) & (lv <= h - 1)
-    if np.count_nonzero(ok) < config.min_points:
-        return None
-    demo_px = np.stack([u[ok], v[ok]], axis=1).astype(np.float64)
-    live_px = np.stack([lu[ok], lv[ok]], axis=1).astype(np.float64)
-    S, inliers = cv2.estimateAffinePartial2D(demo_px.astype(np.float32), live_px.astype(np.float32),
-                                             method=cv2.RANSAC, ransacReprojThreshold=1.0)
-    if S is None:
-        return None
-    scale = float(np.hypot(S[0, 0], S[1, 0]))
-    if not 0.5 < scale < 2.0:
-        return None
-    keep = inliers.ravel().astype(bool)
-    if np.count_nonzero(keep) > config.max_points:
-        rng = np.random.default_rng(config.seed)
-        keep[np.flatnonzero(keep)[np.sort(rng.choice(np.count_nonzero(keep), np.count_nonzero(keep)
-                                                      - config.max_points, replace=False))]] = False
-    demo_px, live_px = demo_px[keep], live_px[keep]
-    z_demo = np.full(len(demo_px), z_prior)
-    return Correspondences(backproject(demo_px[:, 0], demo_px[:, 1], z_demo, view.K),
-                           backproject(live_px[:, 0], live_px[:, 1], z_demo / scale, obs.intrinsics),
-                           demo_px, live_px, counts={"planar": int(len(demo_px))})
 
 
 def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,

@@ -166,23 +166,31 @@ def score_candidate(demo: ObjectFeatures, live: ObjectFeatures,
 
 
 def demo_object(frame: CameraFrame, mask: np.ndarray, seed: int = 0,
-                config: CandidateConfig = CandidateConfig()) -> ObjectFeatures | None:
+                config: CandidateConfig = CandidateConfig(),
+                objects: TableObjects | None = None) -> ObjectFeatures | None:
     """The features of a demo keyframe's masked object, or None when its view has too little depth for them.
 
     Taken, like a live candidate's, from the depth components the mask covers (each at least half inside it): a
     segmentation or GrabCut mask also holds the rim that stereo leaves without depth, and its area was a median 12 %
     (plain) and 27 % (harsh: wider rims) larger than the same shape's live candidate on the tuning seeds of
-    bench/candidates.py. The mask itself where no component lies under it.
+    bench/candidates.py. The mask itself where no component lies under it. `objects` reuses an `objects_in_view`
+    result of the same frame.
     """
     mask = np.asarray(mask, dtype=bool)
-    objects = objects_in_view(frame, seed) if np.any(mask) else None
+    if objects is None:
+        objects = objects_in_view(frame, seed) if np.any(mask) else None
     if objects is None:
         return None
+    return object_features(frame, demo_object_mask(mask, objects), objects.plane, config.min_depth_px)
+
+
+def demo_object_mask(mask: np.ndarray, objects: TableObjects) -> np.ndarray:
+    """The depth components a demo mask covers (each at least half inside it), or the mask itself where it covers
+    none: the demo's object as a live candidate of it is seen (see `demo_object`)."""
+    mask = np.asarray(mask, dtype=bool)
     inside = np.bincount(objects.labels[mask], minlength=len(objects.areas))
     covered = np.flatnonzero((objects.areas > 0) & (inside >= 0.5 * objects.areas))
-    if len(covered):
-        mask = np.isin(objects.labels, covered)
-    return object_features(frame, mask, objects.plane, config.min_depth_px)
+    return np.isin(objects.labels, covered) if len(covered) else mask
 
 
 def rank_candidates(demo: ObjectFeatures, candidates: list[Candidate],

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from robots.camera import backproject
@@ -140,3 +141,50 @@ def correspondences(demo_depth: np.ndarray, demo_mask: np.ndarray, K_demo: np.nd
         reason="",
         counts=counts,
     )
+
+
+def planar_correspondences(demo_depth: np.ndarray, mask: np.ndarray, K_demo: np.ndarray, uv: np.ndarray,
+                           K_live: np.ndarray, depth_prior: float | None, min_points: int, max_points: int,
+                           seed: int = 0) -> Correspondences | None:
+    """Correspondences without measured depth: the masked surface taken as a plane facing the camera.
+
+    Below an active-stereo camera's minimum range (a close-up before a grasp or at an insertion) neither view has
+    depth at the mask. The flow still gives the image motion; a 2-D similarity fitted to it (RANSAC) gives the
+    scale change, so the demo side is lifted at the keyframe's depth prior z, `depth_prior` (its own masked median
+    when it has depth: the live view may be the one too close), and the live side at z / scale. The 4-DoF servo then moves as image-based visual servoing with an estimated depth does: the estimate only scales
+    the steps, and where the flow is zero the views match whatever z was. None when the flow cannot support it.
+    """
+    z_prior = depth_prior
+    if z_prior is None:
+        z = demo_depth[mask]
+        z = z[np.isfinite(z) & (z > 0)]
+        if z.size < min_points:
+            return None
+        z_prior = float(np.median(z))
+    v, u = np.nonzero(mask)
+    f = uv[v, u]
+    ok = np.all(np.isfinite(f), axis=1)
+    h, w = mask.shape
+    lu, lv = u + f[:, 0], v + f[:, 1]
+    ok &= (lu >= 0) & (lu <= w - 1) & (lv >= 0) & (lv <= h - 1)
+    if np.count_nonzero(ok) < min_points:
+        return None
+    demo_px = np.stack([u[ok], v[ok]], axis=1).astype(np.float64)
+    live_px = np.stack([lu[ok], lv[ok]], axis=1).astype(np.float64)
+    S, inliers = cv2.estimateAffinePartial2D(demo_px.astype(np.float32), live_px.astype(np.float32),
+                                             method=cv2.RANSAC, ransacReprojThreshold=1.0)
+    if S is None:
+        return None
+    scale = float(np.hypot(S[0, 0], S[1, 0]))
+    if not 0.5 < scale < 2.0:
+        return None
+    keep = inliers.ravel().astype(bool)
+    if np.count_nonzero(keep) > max_points:
+        rng = np.random.default_rng(seed)
+        keep[np.flatnonzero(keep)[np.sort(rng.choice(np.count_nonzero(keep), np.count_nonzero(keep)
+                                                      - max_points, replace=False))]] = False
+    demo_px, live_px = demo_px[keep], live_px[keep]
+    z_demo = np.full(len(demo_px), z_prior)
+    return Correspondences(backproject(demo_px[:, 0], demo_px[:, 1], z_demo, K_demo),
+                           backproject(live_px[:, 0], live_px[:, 1], z_demo / scale, K_live),
+                           demo_px, live_px, counts={"planar": int(len(demo_px))})

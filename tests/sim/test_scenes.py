@@ -170,7 +170,8 @@ def test_observations_carry_no_masks_or_object_poses(task):
         h, w = env.spec_robot.camera.height, env.spec_robot.camera.width
         assert obs["rgb"].shape == (h, w, 3) and obs["rgb"].dtype == np.uint8
         assert obs["depth"].shape == (h, w) and obs["depth"].dtype == np.float32
-        np.testing.assert_allclose(obs["tcp_pose"], env.robot.tcp_pose(), atol=1e-12)
+        # The pose the frame was captured at (the colour latency ago); the arm at rest has not moved since.
+        np.testing.assert_allclose(obs["tcp_pose"], env.robot.tcp_pose(), atol=1e-9)
         # (gripper_opening comes as a Python float; gymnasium would warn when casting it, so cast it here.)
         assert env.observation_space.contains({**obs, "gripper_opening": np.asarray(obs["gripper_opening"])})
         # A no-op step keeps the contract and reports the stages in info only.

@@ -154,7 +154,13 @@ def test_scores_are_in_range_deterministic_and_self_is_best(tiny_bank, trained):
     np.testing.assert_allclose(s, single, atol=1e-6)
     for pooling in ("global", "cells"):
         t = EmbeddingSimilarity(trained, pooling=pooling).score(_frame(shape), cands, masks)
-        assert np.all((t >= 0) & (t <= 1)) and t[0] > t[1]
+        assert np.all((t >= 0) & (t <= 1))
+        np.testing.assert_array_equal(t, EmbeddingSimilarity(trained, pooling=pooling).score(_frame(shape), cands,
+                                                                                              masks))
+    # Cells compare the same cell of both images: the frame itself matches in every one. (Global pooling compares
+    # the whole query with the candidate's masked region, which need not favour the frame itself.)
+    cells = EmbeddingSimilarity(trained, pooling="cells").score(_frame(shape), cands, masks)
+    assert cells[0] == pytest.approx(1.0, abs=1e-5) and cells[0] > cells[1]
 
 
 @pytest.mark.slow

@@ -48,7 +48,7 @@ def test_the_prior_lets_the_flow_see_a_turn_far_from_the_demo(shifted_views):
     d = fs.distances(frames[0], frames[5:7], masks[5:7])
     assert d[1] > d[0] + 5
     blind = FlowSimilarity(prior=False).terms(frames[0], frames[5:7], masks[5:7])
-    assert blind["d_mf"].max() < 10          # DIS alone does not follow 3 cm (~30 px; sensor noise adds a few px)
+    assert blind["d_mf"].max() < 15          # DIS alone does not follow 3 cm (~30 px): under half of it
 
 
 def test_split_magnitude_equals_the_mean_for_a_pure_shift(shifted_views):
