@@ -2,13 +2,14 @@
 `realistic` value, before and after a change of the skills.
 
     python bench/harsh_factors.py run --label before|after [--seeds 10] [--first-seed 8800] [--robots iiwa,ur3]
-                                      [--trees shape_sort,flowcontrol] [--factors all] [--out FILE]
+                                      [--trees shape_sort,flowcontrol] [--factors all] [--out FILE] [--resume]
     python bench/harsh_factors.py report [--out FILE]      # the plot beside FILE and a Markdown table on stdout
 
 Every world runs the same development seeds on both robots; each world records its own default banks on first use
 (10 demos, expert seeds 0-9, under $COMPSERVO_HOME), so the demos see the world the episodes see. `run` adds its
-label's result (with the commit that produced it) to --out (default docs/results/harsh_factors.json), keeping the
-other labels; run it from another checkout with PYTHONPATH pointing there to measure that checkout's skills.
+label's result (with the commit that produced it) to --out (default docs/results/harsh_factors.json) after every
+point, keeping the other labels; --resume goes on with a run that stopped. Run it from another checkout (the script
+copied there) to measure that checkout's skills.
 """
 import argparse
 import dataclasses
@@ -55,11 +56,24 @@ def world(factor: str | None):
 def run(args) -> None:
     factors = list(FACTORS) if args.factors == "all" else args.factors.split(",")
     worlds = [("none", world(None))] + [(f, world(f)) for f in factors]
-    points = []
+    out = Path(args.out)
+    data = json.loads(out.read_text()) if out.exists() else {}
+    data["factors"] = {f: [f"{s}.{k}" if k else s for s, k in keys] for f, keys in FACTORS.items()}
+    entry = {**provenance(), "machine": machine(), "first_seed": args.first_seed, "seeds": args.seeds, "points": []}
+    old = data.setdefault("runs", {}).get(args.label)
+    if args.resume and old is not None:
+        if (old["commit"], old["first_seed"], old["seeds"]) != (entry["commit"], args.first_seed, args.seeds):
+            sys.exit(f"--resume: {args.label} in {out} was run at {old['commit'][:7]} on seeds "
+                     f"{old['first_seed']}+{old['seeds']}, not at this commit and seeds")
+        entry = old
+    data["runs"][args.label] = entry
+    done = {(p["robot"], p["restored"], p["tree"]) for p in entry["points"]}
     with single_thread():
         for robot in args.robots.split(","):
             for label, profile in worlds:
                 for tree in args.trees.split(","):
+                    if (robot, label, tree) in done:
+                        continue
                     rows = []
                     for s in range(args.first_seed, args.first_seed + args.seeds):
                         r = run_episode(EpisodeConfig(tree, robot=robot, seed=s, realism=profile))
@@ -68,18 +82,13 @@ def run(args) -> None:
                         print(args.label, robot, label, tree, s, r["success"], r["wall_seconds"],
                               r["failure_reason"][:100], flush=True)
                     wins = sum(x["success"] for x in rows)
-                    points.append({"robot": robot, "restored": label, "world": profile.name, "key": profile.key(),
-                                   "tree": tree, "episodes": len(rows), "successes": wins,
-                                   "success_rate": wins / len(rows), "success_ci95": wilson_ci(wins, len(rows)),
-                                   "rows": rows})
+                    entry["points"].append({"robot": robot, "restored": label, "world": profile.name,
+                                            "key": profile.key(), "tree": tree, "episodes": len(rows),
+                                            "successes": wins, "success_rate": wins / len(rows),
+                                            "success_ci95": wilson_ci(wins, len(rows)), "rows": rows})
                     print(f"== {args.label} {robot} {label} {tree}: {wins}/{len(rows)}", flush=True)
-    out = Path(args.out)
-    data = json.loads(out.read_text()) if out.exists() else {}
-    data["factors"] = {f: [f"{s}.{k}" if k else s for s, k in keys] for f, keys in FACTORS.items()}
-    data.setdefault("runs", {})[args.label] = {**provenance(), "machine": machine(), "first_seed": args.first_seed,
-                                               "seeds": args.seeds, "points": points}
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out, json.dumps(data, indent=1))
+                    out.parent.mkdir(parents=True, exist_ok=True)     # after every point: a long run can stop
+                    write_text_atomic(out, json.dumps(data, indent=1))
 
 
 def report(args) -> None:
@@ -139,6 +148,8 @@ def main() -> None:
     r.add_argument("--trees", default=",".join(TREES))
     r.add_argument("--factors", default="all", help=f"comma list of: {', '.join(FACTORS)} (default: all)")
     r.add_argument("--out", default=str(RESULTS_DIR / "harsh_factors.json"))
+    r.add_argument("--resume", action="store_true", help="keep the label's points already in --out (same commit "
+                                                          "and seeds) and run the rest")
     q = sub.add_parser("report")
     q.add_argument("--out", default=str(RESULTS_DIR / "harsh_factors.json"))
     args = ap.parse_args()
