@@ -6,7 +6,10 @@ Record one keyframe looking down at the target shape, start the TCP from random 
 
 The keyframe is a demonstration and the servo an episode: the keyframe is recorded with the camera on the session's
 mount, and the camera is then re-mounted as the profile re-mounts it between demos and episodes (harsh; none in
-realistic), before any re-mount of the check's own.
+realistic), before any re-mount of the check's own. A re-mount moves the tool against the camera, so a servo that
+returns the camera to the keyframe's view leaves the tool off by it: the errors are given against the keyframe's TCP
+pose (what the tool does) and against the TCP pose at which the re-mounted camera sees the keyframe's view (what a
+camera servo can reach, "view_*"), with the re-mount's own offset between the two.
 """
 from __future__ import annotations
 
@@ -99,12 +102,17 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     try:
         env.reset(seed=cfg.seed, options={"demonstration": True})
         view, T_kf = keyframe_above_target(env)
+        T_world_cam_kf = T_kf @ env.robot.realism.T_tcp_cam          # the keyframe's true camera pose
         # From here an episode: the profile's re-mount since the demo, then the check's own.
         env.realism.end_demonstration()
         if cfg.remount_mm or cfg.remount_deg:
             env.robot.remount_camera(remount_offset(cfg.remount_mm, cfg.remount_deg))
         if cfg.relight:
             env.robot.realism.redraw_light(cfg.seed + 1)
+        # Where the TCP is when the re-mounted camera sees the keyframe's view: the best a camera servo can do. The
+        # tool's error against the keyframe's TCP pose is that error plus the re-mount's (see the module docstring).
+        T_view = T_world_cam_kf @ np.linalg.inv(env.robot.realism.T_tcp_cam)
+        remount = _errors(T_view, T_kf)
         for _ in range(cfg.trials):
             offset = np.eye(4)
             offset[:3, :3] = Rotation.from_euler("z", rng.uniform(-1, 1) * cfg.max_yaw).as_matrix()
@@ -131,7 +139,9 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
                 env.robot.move_to(clip_motion(obs.T_world_tcp, a.T_world_tcp_goal, tcfg.max_step_translation,
                                               tcfg.max_step_rotation))
             pos, yaw = _errors(env.robot.tcp_pose(), T_kf)
+            view_pos, view_yaw = _errors(env.robot.tcp_pose(), T_view)
             trials.append({"converged": converged, "iterations": it, "position_error_mm": pos, "yaw_error_deg": yaw,
+                           "view_position_error_mm": view_pos, "view_yaw_error_deg": view_yaw,
                            "first_position_error_mm": first[0], "first_yaw_error_deg": first[1]})
             if progress is not None:
                 progress.update(1)
@@ -150,6 +160,9 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
         "converged_rate": len(conv) / len(trials),
         "median_position_error_mm": med("position_error_mm", conv), "p95_position_error_mm": p95("position_error_mm", conv),
         "median_yaw_error_deg": med("yaw_error_deg", conv), "p95_yaw_error_deg": p95("yaw_error_deg", conv),
+        "median_view_position_error_mm": med("view_position_error_mm", conv),
+        "median_view_yaw_error_deg": med("view_yaw_error_deg", conv),
+        "remount_tcp_offset_mm": remount[0], "remount_tcp_offset_deg": remount[1],
         "median_iterations": med("iterations", conv),
         "first_estimate_median_position_error_mm": med("first_position_error_mm", trials),
         "first_estimate_median_yaw_error_deg": med("first_yaw_error_deg", trials),
