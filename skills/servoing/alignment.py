@@ -27,7 +27,7 @@ from robots.errors import CompservoError
 from robots.protocol import Observation
 from robots.camera import CameraFrame
 from skills.vision.candidate_prior import candidate_prior
-from skills.vision.candidates import object_coverage, objects_in_view
+from skills.vision.candidates import demo_object, object_coverage, objects_in_view
 from skills.vision.correspondence import correspondences, planar_correspondences
 from skills.vision.depth_masks import TableObjects
 from skills.vision.flow import FlowBackend
@@ -99,6 +99,11 @@ class AlignmentConfig:
     min_object_coverage: float = 0.5
     object_gate_min_depth: float = 0.5
     max_table_shift: float = 0.01        # metres
+    # Only objects standing clear of the table are judged: where a thin one (pick and place's 4 mm surface) fills
+    # most of the live view, the plane fit takes it for the table, within `max_table_shift` of where the table
+    # should be, and nothing would stand under the mask. Above this height a plane fitted to an object's top lies
+    # farther than `max_table_shift` from the table's and the gate is silent; the shapes stand 30 mm, the lid 65.
+    object_gate_min_height: float = 0.015  # metres
 
     def __post_init__(self):
         if self.mode not in ALIGNMENT_MODES:
@@ -128,6 +133,14 @@ class DemoView:
     def table_objects(self) -> TableObjects | None:
         """What depth shows standing on the table in this view (None without enough depth), found once."""
         return objects_in_view(CameraFrame(self.rgb, self.depth, self.K))
+
+    @cached_property
+    def object_height(self) -> float | None:
+        """How far the masked object stands above the table (metres; None without the depth to say)."""
+        objects = self.table_objects
+        f = None if objects is None else demo_object(CameraFrame(self.rgb, self.depth, self.K), self.mask,
+                                                     objects=objects)
+        return None if f is None else f.height_m
 
 
 @dataclass
@@ -334,6 +347,7 @@ def _object_gate(a: Alignment, view: DemoView, obs: Observation, config: Alignme
     demo = view.table_objects
     seen = demo is not None and (object_coverage(view.mask, demo, view.depth, config.object_gate_min_depth)
                                  or 0.0) >= config.min_object_coverage
+    seen = seen and (view.object_height or 0.0) >= config.object_gate_min_height
     live = live_objects() if seen else None
     # A plane's offset is the camera's height above it: over one level table it changes as the camera's height.
     rise = obs.T_world_cam[2, 3] - (view.T_world_tcp @ view.T_tcp_cam)[2, 3]

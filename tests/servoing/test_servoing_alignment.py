@@ -139,10 +139,10 @@ class ShiftFlow:
         return np.tile(np.float32([SHIFT_PX, 0.0]), (*demo_rgb.shape[:2], 1))
 
 
-def _views(live_objects: list[dict], demo_mask=None, live_depth=None, camera_z: float = 0.3):
-    """(DemoView of the trapeze at the table's origin, the live Observation of `live_objects`)."""
+def _views(live_objects: list[dict], demo_mask=None, live_depth=None, camera_z: float = 0.3, demo_object=None):
+    """(DemoView of the trapeze (or `demo_object`) at the table's origin, the live Observation of `live_objects`)."""
     T_world_cam = np.linalg.inv(level_table(0.3))             # the table frame is the world; the TCP is the camera
-    demo, (mask,) = render([PLAIN_TRAPEZE], level_table(0.3), seed=1, noise=4.0)
+    demo, (mask,) = render([demo_object or PLAIN_TRAPEZE], level_table(0.3), seed=1, noise=4.0)
     live, _ = render(live_objects, level_table(0.3), seed=2, noise=4.0)
     view = DemoView(demo.rgb, demo.depth, mask if demo_mask is None else demo_mask, K, T_world_cam, np.eye(4))
     T_live = T_world_cam.copy()
@@ -175,17 +175,22 @@ def test_a_fit_onto_a_patch_of_plain_table_fails_the_object_gate():
     np.testing.assert_array_equal(a.T_world_tcp_goal, obs.T_world_tcp)      # a failure asks for no motion
 
 
-@pytest.mark.parametrize("case", ["no live depth", "demo mask not standing", "live plane not the demo's table"])
+@pytest.mark.parametrize("case", ["no live depth", "demo mask not standing", "live plane not the demo's table",
+                                  "demo object too thin"])
 def test_the_object_gate_says_nothing_where_depth_cannot_tell(case):
     """Without live depth (nearer than the minimum range), on a demo mask depth does not see standing (a flat
-    surface that fills the view is taken for the table), or where the live view's lowest plane is not where the
-    camera's motion puts the demo's table (a lid filling a close view; here the arm's height is off by 3 cm)."""
+    surface that fills the view is taken for the table), where the live view's lowest plane is not where the
+    camera's motion puts the demo's table (a lid filling a close view; here the arm's height is off by 3 cm), or on
+    a demo object too thin for a plane fitted to its top to be told from the table (pick and place's 4 mm
+    surface: here seen standing in the demo, and on bare table after the shift)."""
     live = [{**PLAIN_TRAPEZE, "xy": (-0.06, 0.05)}]
     flat = np.zeros((SIZE, SIZE), bool)
     flat[20:60, 20:70] = True                                 # a patch of the demo's table
     kwargs = {"no live depth": dict(live_depth=np.zeros((SIZE, SIZE), np.float32)),
               "demo mask not standing": dict(demo_mask=flat),
-              "live plane not the demo's table": dict(camera_z=0.33)}[case]
+              "live plane not the demo's table": dict(camera_z=0.33),
+              "demo object too thin": dict(demo_object={"size": (0.06, 0.06, 0.004), "xy": (0.0, 0.0),
+                                                        "yaw": 0.0, "rgb": (200, 40, 40)})}[case]
     view, obs = _views(live, **kwargs)
     a = align(view, obs, ShiftFlow(), GATED)
     assert a.success, a.reason
