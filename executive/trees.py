@@ -183,11 +183,7 @@ def load_tree(tree: str | Path, context: SkillContext | None = None,
     if unknown:
         raise TreeError(f"{path}: the tree has no input {', '.join(unknown)} "
                         f"(its inputs: {', '.join(sorted(declared)) or 'none'})")
-    root = _document(path)
-    task_call(path, root).attrib.update({**declared, **overrides})
-    for elem in root.iter():
-        for attr in _METADATA_ATTRIBUTES & set(elem.attrib):
-            del elem.attrib[attr]
+    root = normalised_document(path, overrides)
     main_id = main_tree(path, root).attrib["ID"]
     # The parser reads a file: the normalised document goes to a temporary one, imports resolved beside the original.
     with tempfile.TemporaryDirectory(prefix="compservo-tree-") as tmp:
@@ -199,6 +195,19 @@ def load_tree(tree: str | Path, context: SkillContext | None = None,
                                             search_paths=[str(path.resolve().parent)])
         except (XMLParserError, ValueError, TypeError, KeyError, NotImplementedError, AssertionError) as e:
             raise TreeError(f"{path}: {str(e).replace(str(normalised), str(path))}") from None
+
+
+def normalised_document(tree: str | Path, inputs: dict[str, str] | None = None) -> ET.Element:
+    """The document a tree is built from: the task call's inputs filled in (`inputs` over the file's), Groot2's
+    metadata dropped. The Groot2 monitor and the .btlog header describe this same document."""
+    path = resolve_tree_path(tree)
+    root = _document(path)
+    declared = tree_inputs(path)
+    task_call(path, root).attrib.update({**declared, **{k: str(v) for k, v in (inputs or {}).items() if v is not None}})
+    for elem in root.iter():
+        for attr in _METADATA_ATTRIBUTES & set(elem.attrib):
+            del elem.attrib[attr]
+    return root
 
 
 def input_overrides(partition: int | None = None, similarity: str | None = None,
