@@ -15,6 +15,7 @@ from py_trees.common import Status
 
 from executive.context import SkillContext, build_context, open_bank
 from executive.trees import load_tree, resolve_tree_path, tree_inputs
+from executive.watch import Watch
 from robots.camera import CameraFrame
 from robots.protocol import CONTROL_PERIOD_S, DEFAULT_MAX_TICKS
 
@@ -23,21 +24,27 @@ TickCallback = Callable[[py_trees.behaviour.Behaviour, int], None]
 
 
 def tick_tree(tree: py_trees.trees.BehaviourTree, ctx: SkillContext, robot, max_ticks: int,
-              before: Callable[[int], None] | None = None, after: Callable[[int], None] | None = None
-              ) -> tuple[int, Status]:
+              before: Callable[[int], None] | None = None, after: Callable[[int], None] | None = None,
+              watch: Watch | None = None) -> tuple[int, Status]:
     """Tick until the root succeeds or fails or `max_ticks` pass; (ticks, root status).
 
     Ticks are time: after each tick the robot's clock runs one control period (the simulator steps its physics,
-    a real arm's driver sleeps until then).
+    a real arm's driver sleeps until then). `watch` (Groot2, .btlog, the browser page) sees the statuses after
+    each tick, stamped with the robot's time of that tick; it only reads.
     """
     ticks, status = 0, Status.RUNNING
+    if watch is not None:
+        watch.start(robot.now())
     while ticks < max_ticks:
         ctx.tick = ticks
         if before is not None:
             before(ticks)
+        t_tick = robot.now() if watch is not None else 0.0
         tree.tick()
         robot.advance(CONTROL_PERIOD_S)
         ticks += 1
+        if watch is not None:
+            watch.after_tick(ticks, t_tick)
         if after is not None:
             after(ticks)
         status = tree.root.status

@@ -44,6 +44,11 @@ class TreeLayout:
     xml: str
     by_behaviour: dict[int, BtNode] = field(default_factory=dict)
 
+    def buffer_order(self) -> list[int]:
+        """The uids as Groot2's status buffer lists them: subtree instance by instance (creation order), each
+        instance's own nodes (a SubTree node belongs to the tree that calls it) in uid order."""
+        return [n.uid for _, path in self.instances for n in self.nodes if n.subtree == path]
+
     def uid_rows(self) -> list[tuple[int, str, str, str]]:
         """uid, registration, name, full path: the rows of btcpp_groot_ref --uids."""
         return [(n.uid, n.registration, n.name, n.full_path) for n in self.nodes]
