@@ -30,16 +30,43 @@ def _pyplot():
 
 
 def _label(node: py_trees.behaviour.Behaviour) -> tuple[str, str]:
-    kind = type(node).__name__
-    short = node.name.rsplit(".", 1)[-1]
-    if isinstance(node, py_trees.composites.Composite):
-        sym, colour = next(((sym, colour) for base, sym, colour in _SHAPES if isinstance(node, base)), ("", "#dddddd"))
+    return node_label(type(node), node.name)
+
+
+def node_label(kind_cls: type, name: str) -> tuple[str, str]:
+    """A node's text and fill colour in the drawing, from its class and name (the browser page draws the same)."""
+    kind = kind_cls.__name__
+    short = name.rsplit(".", 1)[-1]
+    if issubclass(kind_cls, py_trees.composites.Composite):
+        sym, colour = next(((sym, colour) for base, sym, colour in _SHAPES if issubclass(kind_cls, base)),
+                           ("", "#dddddd"))
         # The variant (ReactiveSequence, SequenceWithMemory, ...) matters; the plain ones are their symbol.
         plain = kind in ("Sequence", "Selector", "Fallback", "Parallel")
         return (f"{sym} {short}" if plain else f"{sym} {kind}\n{short}").strip(), colour
-    if isinstance(node, py_trees.decorators.Decorator):
+    if issubclass(kind_cls, py_trees.decorators.Decorator):
         return f"{kind}\n{short}", "#f6f1db"
     return f"{kind}\n{short}", "#dff3df"
+
+
+def place_tree(root, children) -> tuple[dict[int, tuple[float, int]], int]:
+    """Top-down positions by id(node): each leaf in its own column, each parent centred over its children;
+    and the number of columns. `children(node)` lists a node's children."""
+    pos: dict[int, tuple[float, int]] = {}
+    column = [0]
+
+    def place(node, depth: int) -> float:
+        kids = children(node)
+        if not kids:
+            x = float(column[0])
+            column[0] += 1
+        else:
+            xs = [place(c, depth + 1) for c in kids]
+            x = (min(xs) + max(xs)) / 2
+        pos[id(node)] = (x, depth)
+        return x
+
+    place(root, 0)
+    return pos, column[0]
 
 
 def render_tree(root: py_trees.behaviour.Behaviour, out: str | Path) -> Path:
@@ -53,22 +80,9 @@ def render_tree(root: py_trees.behaviour.Behaviour, out: str | Path) -> Path:
         return out
     plt = _pyplot()
 
-    pos: dict[int, tuple[float, int]] = {}
-    column = [0]
-
-    def place(node, depth: int) -> float:
-        if not node.children:
-            x = float(column[0])
-            column[0] += 1
-        else:
-            xs = [place(c, depth + 1) for c in node.children]
-            x = (min(xs) + max(xs)) / 2
-        pos[id(node)] = (x, depth)
-        return x
-
-    place(root, 0)
+    pos, columns = place_tree(root, lambda n: n.children)
     depth = 1 + max(d for _, d in pos.values())
-    fig, ax = plt.subplots(figsize=(max(3.0, 2.6 * column[0]), 1.3 * depth + 0.4))
+    fig, ax = plt.subplots(figsize=(max(3.0, 2.6 * columns), 1.3 * depth + 0.4))
     for node in root.iterate():
         x, d = pos[id(node)]
         for c in node.children:
@@ -77,7 +91,7 @@ def render_tree(root: py_trees.behaviour.Behaviour, out: str | Path) -> Path:
         text, colour = _label(node)
         ax.text(x, -d, text, ha="center", va="center", fontsize=8, zorder=2,
                 bbox={"boxstyle": "round,pad=0.4", "fc": colour, "ec": "#333333"})
-    ax.set_xlim(-0.7, column[0] - 0.3)
+    ax.set_xlim(-0.7, columns - 0.3)
     ax.set_ylim(-depth + 0.4, 0.6)
     ax.axis("off")
     fig.tight_layout()

@@ -82,7 +82,7 @@ def split_events(events: list[dict]) -> dict:
 
 def run_on_robot(tree: str | Path, robot, bank: str | Path, goal: CameraFrame | None = None,
                  inputs: dict[str, str] | None = None, max_ticks: int = DEFAULT_MAX_TICKS,
-                 on_tick: TickCallback | None = None) -> dict:
+                 on_tick: TickCallback | None = None, watchers: list | None = None) -> dict:
     """One run of a task tree on a robot outside the simulator (the real cell): no scene, no ground truth.
 
     The result says what the tree did (status, failure reason, ticks, seconds on the robot's clock, plans, parts,
@@ -96,13 +96,16 @@ def run_on_robot(tree: str | Path, robot, bank: str | Path, goal: CameraFrame | 
     root = load_tree(path, ctx, inputs)
     bt = py_trees.trees.BehaviourTree(root)
     bt.setup()
+    watch = Watch(path, root, watchers, inputs, ctx, robot) if watchers else None
     t0, wall = robot.now(), time.perf_counter()
     try:
         ticks, status = tick_tree(bt, ctx, robot, max_ticks,
-                                  after=None if on_tick is None else (lambda t: on_tick(root, t)))
+                                  after=None if on_tick is None else (lambda t: on_tick(root, t)), watch=watch)
     finally:
         if root.status is Status.RUNNING:
             bt.interrupt()                      # halts the running node: the arm stops
+        if watch is not None:
+            watch.close(robot.now())
     reason = failure_reason(root) if status is Status.FAILURE else \
         "" if status is Status.SUCCESS else f"tick budget of {max_ticks} spent"
     return {"tree": str(path), "task": task, "robot": robot.name, "bank": str(bank), "demos": len(demos),

@@ -1,7 +1,7 @@
 """The `compservo` command line. Each verb has --help; --json prints one JSON object as the last stdout line.
 
 Exit status: 0 when the command did its job, 2 for a user error (one line on stderr), 1 for an internal error.
-One module per verb group registers its verbs (run, tree, bank, eval, bench, cell, realism).
+One module per verb group registers its verbs (run, tree, bank, eval, bench, cell, realism, view).
 """
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ import logging
 import os
 import sys
 
-from executive.cli import bank, bench, cell, eval as eval_verbs, realism, run, tree
+from executive.cli import bank, bench, cell, eval as eval_verbs, realism, run, tree, watch
 from robots.errors import CompservoError
 
 
-VERB_GROUPS = (bank, eval_verbs, run, tree, cell, realism, bench)
+VERB_GROUPS = (bank, eval_verbs, run, tree, cell, realism, bench, watch)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -49,6 +49,9 @@ def register(sub) -> None:
     p.add_argument("--workers", type=int, default=2, help="local worker processes (default: 2)")
     p.add_argument("--videos", type=int, default=0, metavar="K",
                    help="film the episodes and keep OUT/videos/POINT/seed_S.mp4 for the first K failures per point")
+    p.add_argument("--btlogs", type=int, default=0, metavar="K",
+                   help="keep OUT/btlogs/POINT/seed_S.btlog (BT.CPP's FileLogger2 log: Groot2's log replay, "
+                        "compservo view) and the episode's .json beside it, for the first K failures per point")
     p.add_argument("--executor", default="local", choices=("local", "ray"), help="local process pool or Ray")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray instance)")
     p.add_argument("--out", default=None, help="output folder (results.jsonl, summary.json/.csv, success.png)")
@@ -81,7 +84,7 @@ def cmd_eval(args) -> int:
     if args.preset:
         result = run_preset(args.preset, out=args.out, episodes=args.episodes or EPISODES, executor=args.executor,
                             workers=args.workers, address=args.address, realism=checked_realism(args),
-                            videos=args.videos)
+                            videos=args.videos, btlogs=args.btlogs)
         points = result["points"]
         lines = [f"preset {args.preset} ({args.realism}): wrote {result_path(args.preset, checked_realism(args))}; "
                  f"`python bench/paper.py --tables` rebuilds docs/RESULTS.md and its figures"]
@@ -104,7 +107,7 @@ def cmd_eval(args) -> int:
                      csv_list(args.similarity), args.episodes or 10, args.seed, faults, realism=checked_realism(args),
                      scene=tuple(scene.items()))
         rows = run_sweep(specs, args.out, executor=args.executor, workers=args.workers, address=args.address,
-                         videos=args.videos)
+                         videos=args.videos, btlogs=args.btlogs)
         points = summarise(rows)
         files = write_outputs(points, args.out, title=f"{args.task} on the {args.robot}")
         lines = [f"wrote {files['json']}, {files['csv']}, {files['png']}"]

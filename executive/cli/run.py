@@ -1,8 +1,11 @@
 """`compservo run`: one episode of a task tree in the simulator, or a run on the real cell."""
 from __future__ import annotations
 
+import sys
+
 from executive.cli.common import (REAL_ROBOTS, add_robot, add_world, check_robot, check_task, checked_realism, emit,
                                   objects_scene, progress, tree_printer, verb)
+from executive.cli.watch import add_watch_flags, linger, shutdown, watchers_for
 from executive.context import load_goal_for_robot
 from executive.evaluation.episode import EpisodeConfig, run_episode
 from executive.evaluation.faults import FAULT_HELP, parse_fault
@@ -48,6 +51,7 @@ def register(sub) -> None:
                    help="write the episode as a video: wrist view beside a third-person view, one frame per tick")
     p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
     p.add_argument("--show-tree", action="store_true", help="print the tree with statuses to stderr when it changes")
+    add_watch_flags(p)
     add_world(p)
 
 
@@ -86,15 +90,21 @@ def _run_on_cell(args) -> int:
     cell = load_cell(args.robot).with_host(args.host)
     goal = load_goal(args.goal, (cell.arm.camera.height, cell.arm.camera.width)) if args.goal else None
     inputs = input_overrides(args.partition, args.similarity, args.combiner)
-    robot = connect_cell(cell)
+    watchers, servers = watchers_for(args)
     try:
-        r = run_on_robot(args.tree, robot, args.bank, goal, inputs, args.max_ticks,
-                         on_tick=tree_printer() if args.show_tree else None)
-    finally:
-        robot.close()
+        robot = connect_cell(cell)
+        try:
+            r = run_on_robot(args.tree, robot, args.bank, goal, inputs, args.max_ticks,
+                             on_tick=tree_printer() if args.show_tree else None, watchers=watchers)
+        finally:
+            robot.close()
+    except BaseException:
+        shutdown(servers)
+        raise
     lines = [f"{r['tree_status']}: {r['task']} on the {r['robot']} at {cell.host}, {r['ticks']} ticks, "
              f"{r['robot_seconds']:.1f} s"] + ([f"reason: {r['failure_reason']}"] if r["failure_reason"] else [])
     emit(args, r, lines)
+    linger(args, servers)
     return 0
 
 
@@ -112,6 +122,14 @@ def cmd_run(args) -> int:
                         inputs=inputs, faults=[parse_fault(f) for f in args.fault], max_ticks=args.max_ticks,
                         realism=checked_realism(args), video=args.video, scene=objects_scene(args.objects))
     show = tree_printer() if args.show_tree else None
-    result = run_episode(cfg, on_tick=show, progress_factory=lambda n, d: progress(n, d), gui=args.gui)
+    watchers, servers = watchers_for(args)
+    try:
+        result = run_episode(cfg, on_tick=show, progress_factory=lambda n, d: progress(n, d), gui=args.gui,
+                             watchers=watchers)
+    except BaseException:
+        shutdown(servers)
+        raise
     emit(args, result, _episode_lines(result))
+    sys.stdout.flush()
+    linger(args, servers)
     return 0

@@ -22,6 +22,7 @@ from executive.evaluation.faults import Fault, FaultyCamera
 from executive.evaluation.stages import StageTracker
 from executive.runner import TickCallback, failure_reason, split_events, tick_tree
 from executive.trees import load_tree, resolve_tree_path, tree_inputs
+from executive.watch import Watch
 from robots.camera import CameraFrame
 from robots.config import load_robot_spec
 from robots.errors import CompservoError
@@ -52,6 +53,7 @@ class EpisodeConfig:
     realism: str | RealismProfile = DEFAULT_PROFILE        # the world: a profile name or file
     alignment: dict = field(default_factory=dict)          # AlignmentConfig overrides (ablations)
     video: str | Path | None = None                         # write the episode as an .mp4 (evaluation/video.py)
+    btlog: str | Path | None = None                         # write BT.CPP's FileLogger2 log (executive/watch/btlog.py)
     # How the method reaches the simulated arm: "sim" (SimRobot itself) or "ur-rtde-standin" (the real cell's
     # URRobot over stand-ins of ur-rtde, the gripper and the camera: the real-robot code path, UR3 only).
     driver: str = "sim"
@@ -70,8 +72,9 @@ def _driver(env: TaskEnv, cfg: EpisodeConfig):
 
 
 def run_episode(cfg: EpisodeConfig, on_tick: TickCallback | None = None, progress_factory=None,
-                gui: bool = False) -> dict:
-    """Run one episode; see the module docstring for the result's fields."""
+                gui: bool = False, watchers: list | None = None) -> dict:
+    """Run one episode; see the module docstring for the result's fields. `watchers` (executive/watch: Groot2,
+    .btlog, the browser page) see the tree after each tick and change nothing."""
     t_wall = time.perf_counter()
     path = resolve_tree_path(cfg.tree)
     declared = tree_inputs(path)
@@ -90,7 +93,7 @@ def run_episode(cfg: EpisodeConfig, on_tick: TickCallback | None = None, progres
                              f"{first.image_size[1]}x{first.image_size[0]}")
     env = make_env(task, cfg.robot, gui=gui, yaw_range=SceneConfig.named_yaw_range(cfg.yaw_range), realism=profile,
                    **cfg.scene)
-    video = None
+    video = watch = None
     try:
         env.reset(seed=cfg.seed)
         pushes = [f for f in cfg.faults if f.kind == "push"]
@@ -101,6 +104,11 @@ def run_episode(cfg: EpisodeConfig, on_tick: TickCallback | None = None, progres
         root = load_tree(path, ctx, cfg.inputs)
         tree = py_trees.trees.BehaviourTree(root)
         tree.setup()
+        if cfg.btlog is not None:
+            from executive.watch.btlog import BtlogWriter
+            watchers = [*(watchers or []), BtlogWriter(cfg.btlog)]
+        if watchers:
+            watch = Watch(path, root, watchers, cfg.inputs, ctx, env.robot)   # env.robot: its last image
         tracker = StageTracker(env)
         if cfg.video is not None:
             from executive.evaluation.video import EpisodeVideo
@@ -124,13 +132,15 @@ def run_episode(cfg: EpisodeConfig, on_tick: TickCallback | None = None, progres
             if on_tick is not None:
                 on_tick(root, tick)
 
-        ticks, status = tick_tree(tree, ctx, robot, cfg.max_ticks, before, after)
+        ticks, status = tick_tree(tree, ctx, robot, cfg.max_ticks, before, after, watch)
         reason = ""
         if status is Status.FAILURE:
             reason = failure_reason(root)
         elif status is not Status.SUCCESS:
             reason = f"episode tick budget of {cfg.max_ticks} spent"
             tree.interrupt()
+        if watch is not None:
+            watch.close(env.robot.now())
         final = env.stages()
         success = bool(final["success"])
         if status is Status.SUCCESS and not success:
@@ -157,4 +167,6 @@ def run_episode(cfg: EpisodeConfig, on_tick: TickCallback | None = None, progres
     finally:
         if video is not None:
             video.close()
+        if watch is not None and not watch.finished:
+            watch.close()
         env.close()

@@ -213,7 +213,8 @@ def result_path(name: str, realism: str) -> Path:
 
 
 def run_preset(name: str, out: str | Path | None = None, episodes: int = EPISODES, executor: str = "local",
-               workers: int = 2, address: str | None = None, realism: str = DEFAULT_PROFILE, videos: int = 0) -> dict:
+               workers: int = 2, address: str | None = None, realism: str = DEFAULT_PROFILE, videos: int = 0,
+               btlogs: int = 0) -> dict:
     """Run a preset under one world (resuming from OUT), write docs/results/NAME_WORLD.json; returns the JSON."""
     if name == "e4":
         return run_e4(realism=realism)
@@ -224,7 +225,8 @@ def run_preset(name: str, out: str | Path | None = None, episodes: int = EPISODE
     for spec in specs:
         check(spec.seed, "evaluation")
     out = Path(out) if out else home_dir() / "eval" / f"{name}_{profile_tag(realism)}"
-    rows = run_sweep(specs, out, executor=executor, workers=workers, address=address, videos=videos)
+    rows = run_sweep(specs, out, executor=executor, workers=workers, address=address, videos=videos,
+                     btlogs=btlogs)
     points = summarise(rows)
     write_outputs(points, out, title=f"{name} ({realism})")
     result = {"preset": name, **provenance(), "realism": str(realism), "episodes_per_point": episodes,

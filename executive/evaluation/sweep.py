@@ -30,6 +30,7 @@ from executive.evaluation.banks import open_bank_in_world
 from executive.evaluation.episode import EpisodeConfig, run_episode
 from executive.evaluation.faults import parse_fault
 from executive.trees import input_overrides, resolve_tree_path, tree_inputs
+from robots.atomic import write_text_atomic
 from robots.errors import CompservoError
 from robots.native import native_output_silenced
 from robots.protocol import DEFAULT_MAX_TICKS
@@ -62,6 +63,7 @@ class EpisodeSpec:
     params: tuple[tuple[str, object], ...] = field(default=())   # what the point varies, for tables and plots
     realism: str = DEFAULT_PROFILE    # the world: a profile name or file (robots/data/realism/)
     video: str | None = None          # write the episode as an .mp4 here (kept only for failures: run_sweep)
+    btlog: str | None = None          # write the episode's .btlog here, its result .json beside (failures only)
 
     @property
     def key(self) -> str:
@@ -92,7 +94,10 @@ def run_spec(spec: EpisodeSpec) -> dict:
                                   demo_limit=spec.demos, goal=goal, seed=spec.seed, inputs=inputs,
                                   faults=[parse_fault(f) for f in spec.faults], max_ticks=spec.max_ticks,
                                   scene=scene, alignment=dict(spec.alignment), realism=spec.realism,
-                                  video=spec.video))
+                                  video=spec.video, btlog=spec.btlog))
+    if spec.btlog:
+        # The whole result beside the log: `compservo view` replays the statuses with the plans and parts.
+        write_text_atomic(Path(spec.btlog).with_suffix(".json"), json.dumps(r, default=str))
     return {"key": spec.key, "label": spec.label, "seed": spec.seed, "tree_sha": tree_digest(spec.tree),
             "realism": spec.realism,
             **dict(spec.params),
@@ -101,7 +106,8 @@ def run_spec(spec: EpisodeSpec) -> dict:
             "replans": sum(p["why"] != "initial" for p in r["plans"]),
             "failed_parts": sum(e["event"] == "part_failed" for e in r["parts"]),
             "chosen": [[f"{p['demo_id']}/{p['part']}" for p in e["parts"]] for e in r["plans"]][:1],
-            **({"video": r["video"]} if "video" in r else {})}
+            **({"video": r["video"]} if "video" in r else {}),
+            **({"btlog": spec.btlog} if spec.btlog else {})}
 
 
 def attempt_spec(spec: EpisodeSpec) -> dict:
@@ -187,11 +193,11 @@ def read_results(out: Path) -> list[dict]:
 
 
 def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local", workers: int = 2,
-              address: str | None = None, progress: bool = True, videos: int = 0) -> list[dict]:
+              address: str | None = None, progress: bool = True, videos: int = 0, btlogs: int = 0) -> list[dict]:
     """Run every spec not yet in OUT/results.jsonl; returns all rows of these specs (old and new).
 
     With `videos` K > 0, the episodes run now are filmed and OUT/videos/POINT/seed_S.mp4 is kept for the first K
-    failures (by seed) of each point."""
+    failures (by seed) of each point; `btlogs` K the same for OUT/btlogs/POINT/seed_S.btlog (and its .json)."""
     if executor not in EXECUTORS:
         raise CompservoError(f"unknown executor '{executor}'; choose one of: {', '.join(EXECUTORS)}")
     specs = [located(s) for s in specs]
@@ -208,6 +214,8 @@ def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local"
     todo = [s for s in specs if s.key not in done]
     if videos > 0:
         todo = [replace(s, video=str(_video_path(out, s))) for s in todo]
+    if btlogs > 0:
+        todo = [replace(s, btlog=str(_video_path(out, s, "btlogs", ".btlog"))) for s in todo]
     prebuild_graphs(todo)
     bar = tqdm(total=len(specs), initial=len(done), desc="episodes", unit="ep", file=sys.stderr,
                disable=not progress or None)
@@ -226,6 +234,8 @@ def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local"
                 continue
             if row["success"] and videos > 0:
                 Path(row.pop("video")).unlink(missing_ok=True)     # only failures are worth watching
+            if row["success"] and btlogs > 0:
+                _unlink_btlog(row.pop("btlog"))
             f.write(json.dumps(row) + "\n")
             f.flush()
             os.fsync(f.fileno())
@@ -234,6 +244,8 @@ def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local"
     bar.close()
     if videos > 0:
         _keep_first_failure_videos(done.values(), videos)
+    if btlogs > 0:
+        _keep_first_failure_videos(done.values(), btlogs, "btlog")
     if errors:
         raise CompservoError(f"{len(errors)} of {len(todo)} episodes raised an error and were not recorded (the "
                              f"others were; a rerun retries these); the first, {errors[0]['key']}: "
@@ -241,19 +253,27 @@ def run_sweep(specs: list[EpisodeSpec], out: str | Path, executor: str = "local"
     return [done[k] for k in keys]
 
 
-def _video_path(out: Path, spec: EpisodeSpec) -> Path:
-    return out / "videos" / re.sub(r"[^A-Za-z0-9_.=+-]+", "_", spec.label) / f"seed_{spec.seed}.mp4"
+def _video_path(out: Path, spec: EpisodeSpec, folder: str = "videos", suffix: str = ".mp4") -> Path:
+    return out / folder / re.sub(r"[^A-Za-z0-9_.=+-]+", "_", spec.label) / f"seed_{spec.seed}{suffix}"
 
 
-def _keep_first_failure_videos(rows: Iterable[dict], keep: int) -> None:
-    """Of each point's filmed failures, keep the `keep` with the lowest seeds."""
+def _unlink_btlog(path: str) -> None:
+    Path(path).unlink(missing_ok=True)
+    Path(path).with_suffix(".json").unlink(missing_ok=True)
+
+
+def _keep_first_failure_videos(rows: Iterable[dict], keep: int, kind: str = "video") -> None:
+    """Of each point's filmed (kind "video") or logged ("btlog") failures, keep the `keep` with the lowest seeds."""
     by: dict[str, list[dict]] = {}
     for r in rows:
-        if r.get("video"):
+        if r.get(kind):
             by.setdefault(r["label"], []).append(r)
     for rs in by.values():
         for r in sorted(rs, key=lambda r: r["seed"])[keep:]:
-            Path(r["video"]).unlink(missing_ok=True)
+            if kind == "btlog":
+                _unlink_btlog(r[kind])
+            else:
+                Path(r[kind]).unlink(missing_ok=True)
 
 
 def _running_rates(rows: Iterable[dict], limit: int = 4) -> str:

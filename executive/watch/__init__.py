@@ -27,6 +27,7 @@ class Watch:
 
     def __init__(self, tree: str | Path, root: py_trees.behaviour.Behaviour, watchers: list,
                  inputs: dict[str, str] | None = None, context=None, robot=None):
+        self.tree = tree
         self.layout: TreeLayout = build_layout(tree, root, inputs)
         self.root, self.context, self.robot = root, context, robot
         self.watchers = list(watchers)

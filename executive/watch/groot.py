@@ -59,10 +59,10 @@ class GrootServer:
     """A watcher serving Groot2's monitor on 127.0.0.1:PORT (or `host`) and PORT + 1; binds at construction so
     that a port in use is reported before the run starts."""
 
-    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1", linger: float = 0.0):
+    def __init__(self, port: int = DEFAULT_PORT, host: str = "127.0.0.1"):
         import zmq
         self._zmq = zmq
-        self.port, self.host, self.linger = port, host, linger
+        self.port, self.host = port, host
         self.uuid = uuid.uuid4().bytes
         self._ctx = zmq.Context()
         self._rep = self._ctx.socket(zmq.REP)
@@ -108,9 +108,11 @@ class GrootServer:
                 self._transitions.extend(transition_bytes(t, uid, s) for uid, s in snapshot.changes)
 
     def close(self) -> None:
+        """The run ended: the last statuses stay on offer until shutdown()."""
+
+    def shutdown(self) -> None:
+        self._stop.set()
         if self._thread.is_alive():
-            self._stop.wait(self.linger)
-            self._stop.set()
             self._thread.join()
         self._ctx.destroy(linger=0)
 

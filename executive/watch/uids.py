@@ -34,6 +34,7 @@ class BtNode:
     subtree: str                      # full path of the subtree instance the node is in ("" for the main tree)
     behaviour: py_trees.behaviour.Behaviour | None = None   # None for a SubTree node
     child: int | None = None          # a SubTree node's tree root, by uid
+    parent: int | None = None         # the uid of the node above (a SubTree node above a tree's root)
 
 
 @dataclass
@@ -88,31 +89,31 @@ def build_layout(tree: str | Path, root: py_trees.behaviour.Behaviour | None = N
     out = ET.Element("root", BTCPP_format="4")
     written: list[ET.Element] = []
 
-    def instance(tree_id: str, prefix: str) -> None:
+    def instance(tree_id: str, prefix: str, above: int | None) -> None:
         bt = ET.Element("BehaviorTree", ID=tree_id, _fullpath=prefix)
         written.append(bt)
         instances.append((tree_id, prefix))
         for child in trees[tree_id]:
-            node(child, bt, prefix)
+            node(child, bt, prefix, above)
 
-    def node(elem: ET.Element, parent: ET.Element, prefix: str) -> None:
+    def node(elem: ET.Element, parent: ET.Element, prefix: str, above: int | None) -> None:
         uid = len(nodes) + 1
         given = {k: v for k, v in elem.attrib.items() if k not in ("name", "ID")}
         if elem.tag == "SubTree":
             name = elem.attrib.get("name") or f"{elem.attrib['ID']}::{uid}"
             full = f"{prefix}/{name}" if prefix else name
-            nodes.append(BtNode(uid, "SubTree", name, full, prefix, child=uid + 1))
+            nodes.append(BtNode(uid, "SubTree", name, full, prefix, child=uid + 1, parent=above))
             ET.SubElement(parent, "SubTree", {"ID": elem.attrib["ID"], "_fullpath": full, "_uid": str(uid), **given})
-            instance(elem.attrib["ID"], full)
+            instance(elem.attrib["ID"], full, uid)
             return
         name = elem.attrib.get("name") or elem.tag
-        nodes.append(BtNode(uid, elem.tag, name, f"{prefix}/{name}" if prefix else name, prefix))
+        nodes.append(BtNode(uid, elem.tag, name, f"{prefix}/{name}" if prefix else name, prefix, parent=above))
         filled = {k: v for k, v in defaults.get(elem.tag, {}).items() if k not in given}
         mine = ET.SubElement(parent, elem.tag, {"name": name, "_uid": str(uid), **given, **filled})
         for child in elem:
-            node(child, mine, prefix)
+            node(child, mine, prefix, uid)
 
-    instance(main_tree(path, doc).attrib["ID"], "")
+    instance(main_tree(path, doc).attrib["ID"], "", None)
     out.extend(written)
     out.append(models)
     ET.indent(out, space="    ")
@@ -120,6 +121,46 @@ def build_layout(tree: str | Path, root: py_trees.behaviour.Behaviour | None = N
     if root is not None:
         _pair(layout, root, path)
     return layout
+
+
+def layout_from_xml(xml: str) -> TreeLayout:
+    """The layout back from a `T` reply or a .btlog header (ours or BT.CPP's): nodes by `_uid`, SubTree nodes
+    expanded from the `<BehaviorTree>` of the same `_fullpath`; no py_trees nodes (a replay)."""
+    try:
+        doc = ET.fromstring(xml)
+    except ET.ParseError as e:
+        raise TreeError(f"the log's tree XML is malformed ({e})") from None
+    by_path = {bt.attrib.get("_fullpath", ""): bt for bt in doc.findall("BehaviorTree")}
+    nodes: list[BtNode] = []
+    instances: list[tuple[str, str]] = []
+
+    def instance(bt: ET.Element, prefix: str, above: int | None) -> None:
+        instances.append((bt.attrib.get("ID", ""), prefix))
+        for child in bt:
+            node(child, prefix, above)
+
+    def node(elem: ET.Element, prefix: str, above: int | None) -> None:
+        if "_uid" not in elem.attrib:
+            raise TreeError(f"node <{elem.tag}> under '{prefix}' has no _uid: not a Groot2 tree XML")
+        uid = int(elem.attrib["_uid"])
+        if elem.tag == "SubTree":
+            full = elem.attrib.get("_fullpath", "")
+            name = full.rsplit("/", 1)[-1]
+            nodes.append(BtNode(uid, "SubTree", name, full, prefix, child=uid + 1, parent=above))
+            if full not in by_path:
+                raise TreeError(f"SubTree {full} has no <BehaviorTree _fullpath=\"{full}\">")
+            instance(by_path[full], full, uid)
+            return
+        name = elem.attrib.get("name", elem.tag)
+        nodes.append(BtNode(uid, elem.tag, name, f"{prefix}/{name}" if prefix else name, prefix, parent=above))
+        for child in elem:
+            node(child, prefix, uid)
+
+    if "" not in by_path:
+        raise TreeError("the tree XML has no main <BehaviorTree _fullpath=\"\">")
+    instance(by_path[""], "", None)
+    nodes.sort(key=lambda n: n.uid)
+    return TreeLayout(nodes, instances, xml)
 
 
 def _pair(layout: TreeLayout, root: py_trees.behaviour.Behaviour, path: Path) -> None:

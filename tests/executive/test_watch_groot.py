@@ -59,6 +59,7 @@ def test_our_monitor_answers_as_btcpps_on_every_shipped_tree(tree, tmp_path):
         mine = probe(mine_port, xml_out=tmp_path / "mine.xml")
     finally:
         watch.close()
+        server.shutdown()
     assert same_xml((tmp_path / "mine.xml").read_bytes(), (tmp_path / "ref.xml").read_bytes())
     assert watch.layout.uid_rows() == uid_rows(tmp_path / "uids.tsv")
     # The same nodes in the same order (statuses may differ: the reference's tree is not ticked here either).
@@ -103,6 +104,7 @@ def test_statuses_go_back_to_idle_as_ten_plus_the_last_and_recording_keeps_trans
         s.close(0)
         ctx.term()
         watch.close()
+        server.shutdown()
 
 
 def test_a_port_in_use_is_one_error_naming_it():
