@@ -43,7 +43,13 @@ function colour(shown) {  // shown: per uid - 1, BT.CPP's buffer values (10 + pr
     rect.setAttribute("stroke-dasharray", before ? "5 3" : "");
     g.querySelector("title").textContent = `${n.path} (uid ${n.uid}): ${NAME[raw]}` + (before ? ` after ${NAME[before]}` : "");
   }
+  // What the page showed after each update (uid -> fill), for whoever checks the page (the browser test).
+  const fills = {};
+  for (const n of tree.nodes) fills[n.uid] = $("n" + n.uid).firstElementChild.nextElementSibling.getAttribute("fill");
+  shownLog.push(fills);
+  if (shownLog.length > 2000) shownLog.shift();
 }
+const shownLog = window.compservoHistory = [];
 
 function showPlan(p) {
   if (!p) return;
