@@ -73,7 +73,7 @@ def plan_payload(events: list[dict]) -> dict:
         plan = {"tick": p["tick"], "why": p.get("why", ""), "cost": p.get("cost"),
                 "parts": [f"{q['demo_id']}/{q['part']}" + (f" [{'+'.join(q['skills'])}]" if q.get("skills") else "")
                           for q in p.get("parts", [])],
-                "scores": p.get("scores", [])}
+                "scores": [q.get("score_in") for q in p.get("parts", [])], "goal_score": p.get("goal_score")}
     return {"plan": plan, "plans": len(plans), "parts": parts}
 
 

@@ -57,7 +57,8 @@ function showPlan(p) {
   $("plan").innerHTML = !plan ? "no plan yet" :
     `<div>tick ${plan.tick} (${esc(plan.why)}), cost ${plan.cost === null ? "random choice" : Number(plan.cost).toFixed(3)}</div><ol>` +
     plan.parts.map((q, i) => `<li>${esc(q)}${plan.scores[i] !== undefined && plan.scores[i] !== null ?
-      " &nbsp;score " + Number(plan.scores[i]).toFixed(3) : ""}</li>`).join("") + "</ol>";
+      " &nbsp;edge score " + Number(plan.scores[i]).toFixed(3) : ""}</li>`).join("") + "</ol>" +
+    (plan.goal_score !== null && plan.goal_score !== undefined ? `<div>goal edge score ${Number(plan.goal_score).toFixed(3)}</div>` : "");
   $("parts").innerHTML = !p.parts.length ? "none done yet" : "<table>" + p.parts.map((q) =>
     `<tr><td>tick ${q.tick}</td><td>${esc(q.part)} ${q.done ? "done" : "FAILED: " + esc(q.reason)}</td></tr>`).join("") + "</table>";
 }
@@ -94,8 +95,8 @@ function setupReplay(r) {
   $("timeline").style.display = "block";
   const s = $("slider");
   s.max = Math.max(0, r.frames.length - 1);
-  const wanted = Number(new URLSearchParams(location.search).get("frame"));
-  s.value = Number.isFinite(wanted) && wanted > 0 ? Math.min(wanted, s.max) : s.max;
+  const wanted = new URLSearchParams(location.search).get("frame");   // ?frame=N opens the replay at frame N
+  s.value = wanted !== null && Number.isFinite(Number(wanted)) ? Math.min(Math.max(0, Number(wanted)), s.max) : s.max;
   s.oninput = () => replayAt(Number(s.value));
   replayAt(Number(s.value));
   $("state").textContent = "replay"; $("state").className = "ended";
