@@ -6,7 +6,7 @@ from pathlib import Path
 
 from executive.cli.common import add_robot, add_world, checked_realism, emit, progress, verb, write_rows
 from executive.evaluation.benchmarks import (DIS_PRESETS, REALISM_FACTORS, bench_episode, bench_realism, bench_servo,
-                                             plot_realism)
+                                             bench_watch, plot_realism)
 from executive.evaluation.provenance import RESULTS_DIR
 from executive.evaluation.seeds import SELECTION_BENCH_QUERY_SEED
 from executive.evaluation.selection import bench_plan, bench_selection
@@ -39,6 +39,10 @@ def register(sub) -> None:
              help="median shape-sort episode wall time on one core, and where it goes")
     q.add_argument("--episodes", type=int, default=5)
     q.add_argument("--seed", type=int, default=1000)
+    q.add_argument("--view", action="store_true",
+                   help="instead: what watching costs a tick (Groot2 monitor, .btlog and the page, one client): "
+                        "writes docs/results/bench_watch.json (or --out)")
+    q.add_argument("--out", default=None, help="with --view: the result file (default docs/results/bench_watch.json)")
     add_robot(q)
     add_world(q)
     q = verb(bsub, "realism", cmd_bench_realism,
@@ -87,12 +91,29 @@ def cmd_bench_plan(args) -> int:
 
 
 def cmd_bench_episode(args) -> int:
+    if args.view:
+        return _bench_watch(args)
     with progress(args.episodes, "episodes") as bar:
         r = bench_episode(args.episodes, args.seed, args.robot, progress=bar, realism=checked_realism(args))
     lines = [f"shape-sort episode ({args.realism} world) on one core: median "
              f"{r['median_episode_wall_seconds_one_core']:.2f} s wall over "
              f"{r['episodes']} episodes ({r['success_rate']:.0%} succeeded)",
              "  share: " + ", ".join(f"{k} {v:.0%}" for k, v in r["shares"].items())]
+    emit(args, r, lines)
+    return 0
+
+
+def _bench_watch(args) -> int:
+    with progress(args.episodes, "episodes (plain and watched)") as bar:
+        r = bench_watch(args.episodes, args.seed, args.robot, progress=bar, realism=checked_realism(args))
+    out = Path(args.out) if args.out else RESULTS_DIR / "bench_watch.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out, json.dumps(r, indent=1))
+    w = r["watch_ms_per_tick"]
+    lines = [f"watching a shape-sort episode ({args.realism} world, {r['ticks']} ticks of {r['episodes']} episodes): "
+             f"median {w['median']:.3f} ms per tick (95th {w['p95']:.3f}, max {w['max']:.2f}); a tick takes "
+             f"{r['tick_wall_ms_median_plain']:.1f} ms plain, {r['tick_wall_ms_median_watched']:.1f} ms watched; "
+             f"same episodes: {'yes' if r['same_episodes'] else 'NO'}; wrote {out}"]
     emit(args, r, lines)
     return 0
 

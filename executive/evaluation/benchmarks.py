@@ -1,4 +1,4 @@
-"""The bench verbs' measurements: `bench servo`, `bench episode` and `bench realism`.
+"""The bench verbs' measurements: `bench servo`, `bench episode` (and what watching costs: --view) and `bench realism`.
 
 `bench servo`: where the time of one servo step goes, at 256×256 on one thread. A step is: render the wrist camera,
 compute flow from the demo keyframe, correspondences + rigid fit, IK and Ruckig smoothing of the goal, then the
@@ -160,6 +160,92 @@ def bench_episode(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", prog
             "success_rate": float(np.mean(successes)),
             "median_episode_wall_seconds_one_core": float(np.median(walls)),
             "wall_seconds": [round(w, 3) for w in walls], "shares": shares, "machine": machine(), **provenance()}
+
+
+class _Recorder:
+    """A watcher that keeps the run's Watch, to read its per-tick cost afterwards."""
+
+    def open(self, watch) -> None:
+        self.watch = watch
+
+    def tick(self, snapshot) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _read_events(url: str, stop) -> None:
+    """A page's event stream, read and dropped: the page server then copies images and blackboards too."""
+    import urllib.request
+    try:
+        with urllib.request.urlopen(url + "events", timeout=5) as r:
+            while not stop.is_set() and r.readline():
+                pass
+    except OSError:
+        pass
+
+
+def bench_watch(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", progress=None,
+                realism: str = DEFAULT_PROFILE) -> dict:
+    """What watching costs a tick (`bench episode --view`): the same episodes run plain and with Groot2's monitor,
+    a .btlog and the page (one event-stream client connected). Per tick: the wall time of Watch.after_tick (the
+    status snapshot and every watcher); per episode: the ticking wall time with and without. The results also
+    say whether the watched episodes were the same (apart from wall times)."""
+    import json
+    import socket
+    import tempfile
+    import threading
+
+    from executive.evaluation.episode import EpisodeConfig, run_episode
+    from executive.watch.groot import GrootServer
+    from executive.watch.view_server import ViewServer
+
+    def port_pair() -> int:
+        while True:
+            with socket.socket() as a, socket.socket() as b:
+                a.bind(("127.0.0.1", 0))
+                try:
+                    b.bind(("127.0.0.1", a.getsockname()[1] + 1))
+                except OSError:
+                    continue
+                return a.getsockname()[1]
+
+    def strip(o):
+        if isinstance(o, dict):
+            return {k: strip(v) for k, v in o.items() if "wall" not in k}
+        return [strip(v) for v in o] if isinstance(o, list) else o
+
+    per_tick, plain_walls, watched_walls, same = [], [], [], []
+    with single_thread(), tempfile.TemporaryDirectory(prefix="compservo-bench-watch-") as tmp:
+        for e in range(episodes):
+            cfg = EpisodeConfig("shape_sort", robot=robot, seed=seed + e, realism=realism)
+            plain = run_episode(cfg)
+            groot, view, rec = GrootServer(port_pair()), ViewServer(0), _Recorder()
+            stop = threading.Event()
+            reader = threading.Thread(target=_read_events, args=(view.url, stop), daemon=True)
+            reader.start()
+            try:
+                cfg.btlog = Path(tmp) / f"seed_{seed + e}.btlog"
+                watched = run_episode(cfg, watchers=[groot, view, rec])
+            finally:
+                stop.set()
+                groot.shutdown()
+                view.shutdown()
+            per_tick += rec.watch.seconds
+            plain_walls.append(plain["wall_seconds_ticking"] / plain["ticks"])
+            watched_walls.append(watched["wall_seconds_ticking"] / watched["ticks"])
+            same.append(json.dumps(strip(plain), sort_keys=True) == json.dumps(strip(watched), sort_keys=True))
+            if progress is not None:
+                progress.update(1)
+    ms = np.asarray(per_tick) * 1e3
+    return {"episodes": episodes, "first_seed": seed, "robot": robot, "realism": str(realism), "ticks": len(ms),
+            "watchers": ["groot", "btlog", "view (one event-stream client)"],
+            "watch_ms_per_tick": {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+                                  "max": float(ms.max()), "mean": float(ms.mean())},
+            "tick_wall_ms_median_plain": float(np.median(plain_walls) * 1e3),
+            "tick_wall_ms_median_watched": float(np.median(watched_walls) * 1e3),
+            "same_episodes": all(same), "machine": machine(), **provenance()}
 
 
 def _episode_buckets(stats) -> dict[str, float]:

@@ -7,6 +7,7 @@ the robot's motion or the tree, so an episode is the same with and without them.
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Protocol
 
@@ -35,6 +36,7 @@ class Watch:
         self.last: Snapshot = self.tracker.initial()
         self.t0: float | None = None
         self.finished = False
+        self.seconds: list[float] = []          # wall time of each after_tick: what watching costs a tick
 
     def start(self, t_seconds: float) -> None:
         """Before the first tick, at robot time `t_seconds` (the timestamps' origin)."""
@@ -44,9 +46,11 @@ class Watch:
 
     def after_tick(self, tick: int, t_seconds: float) -> None:
         """After tick `tick` (1, 2, ...), which ran at robot time `t_seconds`."""
+        start = time.perf_counter()
         self.last = self.tracker.update(tick, round((t_seconds - self.t0) * 1e6))
         for w in self.watchers:
             w.tick(self.last)
+        self.seconds.append(time.perf_counter() - start)
 
     def close(self, t_seconds: float | None = None) -> None:
         """After the run; at robot time `t_seconds`, the statuses once more (a halt sends nodes back to IDLE)."""
