@@ -21,7 +21,8 @@ pytestmark = pytest.mark.slow
 # README row key (the verb and the flags that choose it) -> (argv with {bank}/{tmp}/{recording} filled in, the
 # exit status, the keys its JSON must hold).
 CALLS = {
-    "run": (["run", "shape_sort", "--bank", "{bank}", "--seed", "1003", "--max-ticks", "40", "--json"], 0,
+    "run": (["run", "shape_sort", "--bank", "{bank}", "--seed", "1003", "--max-ticks", "40", "--btlog",
+             "{tmp}/run.btlog", "--view", "--linger", "0", "--json"], 0,
             {"success", "failure_reason", "ticks", "plans", "parts", "stages", "realism"}),
     "tree": (["tree", "sort_all", "--render", "{tmp}/tree.svg", "--json"], 0, {"tree", "inputs", "nodes", "rendered"}),
     "tree --models": (["tree", "--models", "{tmp}/models.xml", "--json"], 0, {"models"}),
@@ -31,6 +32,10 @@ CALLS = {
                        "--json"], 0, {"points"}),
     "bench episode": (["bench", "episode", "--episodes", "1", "--json"], 0,
                       {"median_episode_wall_seconds_one_core", "shares", "success_rate", "commit"}),
+    "bench episode --view": (["bench", "episode", "--view", "--episodes", "1", "--out", "{tmp}/watch.json", "--json"],
+                             0, {"watch_ms_per_tick", "same_episodes", "ticks", "commit"}),
+    "view": (["view", "{repo}/docs/examples/shape_sort_seed1000.btlog", "--linger", "0", "--json"], 0,
+             {"url", "frames", "nodes", "plans"}),
     "bench realism": (["bench", "realism", "--trials", "1", "--out", "{tmp}/realism.json", "--json"], 0,
                       {"rows", "base_profile", "commit"}),
     "calibrate": (["calibrate", "--robot", "ur3", "--poses", "12", "--json"], 0,
@@ -106,7 +111,7 @@ def test_the_verb_runs(verb, bank, tmp_path, make_demo, capsys, monkeypatch):
         write_recording(tmp_path / "recording", make_demo(size=48, per_frame=True))
     # A preset writes docs/results/NAME_WORLD.json: here into the test's folder, not the shipped figures.
     monkeypatch.setattr("executive.evaluation.presets.RESULTS_DIR", tmp_path)
-    args = [a.format(bank=bank, tmp=tmp_path, recording=tmp_path / "recording") for a in argv]
+    args = [a.format(bank=bank, tmp=tmp_path, recording=tmp_path / "recording", repo=REPO) for a in argv]
     assert main(args) == status, capsys.readouterr().err[-2000:]
     out, err = capsys.readouterr()
     if status == 2:
