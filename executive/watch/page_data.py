@@ -92,6 +92,24 @@ def _find(path: Path, suffix: str) -> Path | None:
     return other if other.exists() else None
 
 
+def _frames(transitions: list[tuple[int, int, int]], ticks: int | None) -> list[list]:
+    """[t_us, [[uid, status], ...]] per frame: one per tick when the log is on the control period's grid (ours,
+    robot time), else one per distinct timestamp (BT.CPP's, wall time)."""
+    period = round(CONTROL_PERIOD_S * 1e6)
+    if transitions and all(abs(t - round(t / period) * period) <= 1 for t, _, _ in transitions):
+        last = max(round(transitions[-1][0] / period), (ticks or 0) - 1)
+        frames = [[k * period, []] for k in range(last + 1)]
+        for t, uid, status in transitions:
+            frames[round(t / period)][1].append([uid, status])
+        return frames
+    frames = []
+    for t, uid, status in transitions:
+        if not frames or frames[-1][0] != t:
+            frames.append([t, []])
+        frames[-1][1].append([uid, status])
+    return frames
+
+
 def replay_payload(path: str | Path) -> dict:
     """A replay from a .btlog or an episode's result JSON (each finds the other beside it, same stem)."""
     path = Path(path)
@@ -116,10 +134,7 @@ def replay_payload(path: str | Path) -> dict:
         log = read_btlog(log_path)
         layout = layout_from_xml(log.xml)
         tree = tree_payload(layout, str(log_path.name))
-        for t, uid, status in log.transitions:
-            if not frames or frames[-1][0] != t:
-                frames.append([t, []])
-            frames[-1][1].append([uid, status])
+        frames = _frames(log.transitions, result.get("ticks") if result else None)
     elif result is not None:
         from executive.watch.uids import build_layout
         tree = tree_payload(build_layout(result["tree"]), Path(result["tree"]).name)
@@ -130,6 +145,8 @@ def replay_payload(path: str | Path) -> dict:
         events.sort(key=lambda e: e["tick"])
     timeline = [{"t_us": round(e["tick"] * CONTROL_PERIOD_S * 1e6), "tick": e["tick"],
                  **plan_payload(events[:i + 1])} for i, e in enumerate(events)]
-    return {"tree": tree, "frames": frames, "timeline": timeline,
+    period = round(CONTROL_PERIOD_S * 1e6)
+    per_tick = all(f[0] == k * period for k, f in enumerate(frames))       # frame k is tick k + 1
+    return {"tree": tree, "frames": frames, "timeline": timeline, "per_tick": per_tick,
             "source": str(path), "result": None if result is None else
             {k: result.get(k) for k in ("success", "failure_reason", "ticks", "seed", "task", "robot")}}

@@ -100,6 +100,11 @@ class Page:
             "Object.fromEntries([...document.querySelectorAll('g.node')].map(g => [g.dataset.uid, g.dataset.status]))"
         ).items()}
 
+    def slide(self, value: str) -> None:
+        """Move the replay's slider to `value` (a JavaScript expression of `s`, the slider) as a person would."""
+        self.js(f"(() => {{ const s = document.getElementById('slider'); s.value = {value}; s.oninput(); "
+                f"return true; }})()")
+
     def screenshot(self, path: str | Path) -> Path:
         data = self.send("Page.captureScreenshot", format="png", captureBeyondViewport=True)["data"]
         Path(path).write_bytes(base64.b64decode(data))

@@ -12,6 +12,7 @@ import time
 import pytest
 
 from executive.watch.btlog import read_btlog
+from robots.protocol import CONTROL_PERIOD_S
 from chromium_page import Page, missing
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(bool(missing()), reason=missing() or "")]
@@ -65,17 +66,38 @@ def test_a_live_run_and_its_replay_in_chromium(small_bank, tmp_path):
     # The replay of that run's log: the slider steps through the ticks.
     view, url = _start(["view", str(log), "--linger", "60"], r"(http://\S+)")
     try:
-        frames = sorted({t for t, _, _ in read_btlog(log).transitions})
+        last_tick = round(read_btlog(log).transitions[-1][0] / (CONTROL_PERIOD_S * 1e6))
         page.goto(url + "?frame=0")
         page.wait_for("document.getElementById('timeline').style.display === 'block'")
         first = page.statuses()
         assert set(first.values()) <= {0, 1, 2}
-        assert page.js("Number(document.getElementById('slider').max)") == len(frames) - 1
-        page.js("const s = document.getElementById('slider'); s.value = s.max; s.oninput(); true")
+        assert page.js("Number(document.getElementById('slider').max)") == last_tick     # one frame per tick
+        page.slide("s.max")
         last = page.statuses()
         assert last != first and 2 in last.values()
         page.screenshot(tmp_path / "replay.png")
         assert "episode" not in page.js("document.getElementById('slidertext').textContent")  # no JSON beside
+    finally:
+        view.kill()
+        view.wait()
+    # A log BehaviorTree.CPP wrote (wall-clock times: one frame per timestamp), of a tree with 32 nodes.
+    from watch_reference import MODELS, REF, missing as no_reference
+    if no_reference():
+        page.close()
+        pytest.skip(f"BT.CPP's own log not tried: {no_reference()}")
+    ref_log = tmp_path / "btcpp.btlog"
+    subprocess.run([str(REF), str(MODELS), os.path.join(REPO, "trees", "sort_all.xml"), "--btlog", str(ref_log),
+                    "--ticks", "30", "--period-ms", "2", "--running", "2"], check=True, capture_output=True)
+    view, url = _start(["view", str(ref_log), "--linger", "60"], r"(http://\S+)")
+    try:
+        page.goto(url)
+        page.wait_for("document.getElementById('timeline').style.display === 'block'")
+        assert len(page.statuses()) == 28                          # every node but the SubTree calls is drawn
+        page.slide("3")
+        early = page.statuses()
+        page.slide("s.max")
+        assert page.statuses() != early
+        page.screenshot(tmp_path / "btcpp_replay.png")
     finally:
         page.close()
         view.kill()

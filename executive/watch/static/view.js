@@ -70,7 +70,10 @@ function showBlackboard(bb) {
   $("blackboard").innerHTML = rows.length ? "<table>" + rows.join("") + "</table>" : "-";
 }
 
-function clock(tick, t_us) { $("clock").textContent = `tick ${tick}, ${(t_us / 1e6).toFixed(2)} s robot time`; }
+function clock(tick, t_us) {  // a log BT.CPP wrote has wall-clock times and no ticks: frames and seconds then
+  $("clock").textContent = replay && !replay.per_tick ? `${(t_us / 1e6).toFixed(3)} s after the first timestamp` :
+    `tick ${tick}, ${(t_us / 1e6).toFixed(2)} s robot time`;
+}
 
 function replayAt(i) {  // statuses after frame i, from the transitions of frames 0..i
   const raw = [], shown = [];
@@ -82,7 +85,7 @@ function replayAt(i) {  // statuses after frame i, from the transitions of frame
     }
   colour(shown);
   const t = replay.frames.length ? replay.frames[Math.min(i, replay.frames.length - 1)][0] : 0;
-  clock(i + 1, t);
+  clock(replay.per_tick ? i + 1 : i, t);
   let entry = null;
   for (const e of replay.timeline) if (e.t_us <= t) entry = e;
   showPlan(entry || {plan: null, parts: []});
@@ -100,6 +103,8 @@ function setupReplay(r) {
   s.oninput = () => replayAt(Number(s.value));
   replayAt(Number(s.value));
   $("state").textContent = "replay"; $("state").className = "ended";
+  $("wrist").alt = "the log keeps no images"; $("wrist").style.display = "none";
+  $("wrist").insertAdjacentText("afterend", "the log keeps no images");
 }
 
 function connect() {
