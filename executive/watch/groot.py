@@ -34,24 +34,63 @@ def _plain(value):
     return f"<{type(value).__name__}>"
 
 
-def blackboards(instances: list[tuple[str, str]], names: list[str]) -> dict:
-    """BT.CPP's `B` reply before msgpack: `ROOT` and each named subtree instance (main tree ID or full path)
-    with its entries, or None for an instance without entries. py_trees keeps one storage; an instance's entries
-    are its namespace's own keys (/PATH/KEY)."""
+def _literal(value: str):
+    """A port's text as BT.CPP's JSON export shows it: numbers as numbers, anything else as text."""
+    for kind in (int, float):
+        try:
+            return kind(value)
+        except ValueError:
+            pass
+    return value
+
+
+def subtree_entries(layout) -> dict[str, dict]:
+    """Each subtree instance's own blackboard entries as BT.CPP makes them: the constants its call gives it, and
+    None for every other {key} its nodes name that the call does not remap to the caller's blackboard
+    (py_trees keeps the constants inside the nodes and makes entries only when written)."""
+    import xml.etree.ElementTree as ET
+    doc = ET.fromstring(layout.xml)
+    out: dict[str, dict] = {path: {} for _, path in layout.instances}
+    remapped: dict[str, set] = {path: set() for _, path in layout.instances}
+    for call in doc.iter("SubTree"):
+        path = call.attrib.get("_fullpath")
+        for k, v in call.attrib.items():
+            if path is None or k in ("ID", "_fullpath", "_uid", "_autoremap"):
+                continue
+            if v.startswith("{") and v.endswith("}"):
+                remapped[path].add(k)
+            else:
+                out[path][k] = _literal(v)
+    for bt in doc.findall("BehaviorTree"):
+        path = bt.attrib.get("_fullpath", "")
+        for elem in bt.iter():
+            for v in elem.attrib.values():
+                key = v[1:-1] if v.startswith("{") and v.endswith("}") else None
+                if key and key not in remapped[path] and key not in out[path]:
+                    out[path][key] = None
+    return out
+
+
+def blackboards(layout, names: list[str]) -> dict:
+    """BT.CPP's `B` reply before msgpack: `ROOT` and each named subtree instance (the main tree's ID or a full
+    path) with its entries, or None for one without. py_trees keeps one storage: an instance's entries are its
+    namespace's own keys (/PATH/KEY), over what its call gave it."""
     storage = dict(py_trees.blackboard.Blackboard.storage)     # a copy: the tick loop may write meanwhile
-    main_id = instances[0][0]
-    paths = {tree_id: path for tree_id, path in instances[:1]} | {path: path for _, path in instances[1:]}
+    given = subtree_entries(layout)
+    main_id = layout.instances[0][0]
+    paths = {main_id: ""} | {path: path for _, path in layout.instances[1:]}
 
     def entries(path: str) -> dict | None:
         prefix = f"/{path}/" if path else "/"
-        found = {k[len(prefix):]: _plain(v) for k, v in storage.items()
-                 if k.startswith(prefix) and "/" not in k[len(prefix):]}
+        found = dict(given.get(path, {}))
+        found.update({k[len(prefix):]: _plain(v) for k, v in storage.items()
+                      if k.startswith(prefix) and "/" not in k[len(prefix):]})
         return found or None
 
     out = {"ROOT": entries("")}
     for name in names:
         if name in paths:
-            out[name] = entries(paths[name]) if name != main_id else entries("")
+            out[name] = entries(paths[name])
     return out
 
 
@@ -78,7 +117,7 @@ class GrootServer:
                                      ) from None
         self._lock = threading.Lock()
         self._xml = b""
-        self._instances: list[tuple[str, str]] = []
+        self._layout = None
         self._status = b""
         self._recording = False
         self._record_t0 = 0            # robot-clock us of the start of recording
@@ -91,7 +130,7 @@ class GrootServer:
     # --- watcher ---------------------------------------------------------------------------------------------
     def open(self, watch) -> None:
         self._xml = watch.layout.xml.encode()
-        self._instances = watch.layout.instances
+        self._layout = watch.layout
         self._status = watch.last.status_buffer()
         self._epoch_us = round(watch.t0 * 1e6)
         self._thread.start()
@@ -164,7 +203,7 @@ class GrootServer:
                 return self._error("must be 2 parts message")
             import msgpack
             names = [n for n in frames[1].decode(errors="replace").split(";") if n]
-            return [reply, msgpack.packb(blackboards(self._instances, names))]
+            return [reply, msgpack.packb(blackboards(self._layout, names))]
         if kind in _HOOKS:
             return self._error("breakpoints are not supported by compservo's monitor (py_trees cannot pause a "
                                "node mid-tick)")

@@ -44,19 +44,23 @@ def serve(tree):
 
 
 @pytest.mark.parametrize("tree", SHIPPED, ids=lambda p: p.stem)
-def test_our_monitor_answers_as_btcpps_on_every_shipped_tree(tree, tmp_path):
+def test_our_monitor_answers_as_btcpps_on_every_shipped_tree(tree, tmp_path, monkeypatch):
+    import py_trees
+    # Before the first tick: no entry written yet (py_trees' storage is one per process).
+    monkeypatch.setattr(py_trees.blackboard.Blackboard, "storage", {})
+    names = ";".join(["Main"] + [p for _, p in build_layout(tree).instances[1:]])
     port = free_port()
     ref = subprocess.Popen([str(REF), str(MODELS), str(tree), "--uids", str(tmp_path / "uids.tsv"), "--port",
                             str(port), "--wait-ms", "300", "--ticks", "0", "--linger-ms", "4000"],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        theirs = probe(port, xml_out=tmp_path / "ref.xml")
+        theirs = probe(port, xml_out=tmp_path / "ref.xml", blackboard=names)
     finally:
         ref.kill()
         ref.wait()
     mine_port, watch, server = serve(tree)
     try:
-        mine = probe(mine_port, xml_out=tmp_path / "mine.xml")
+        mine = probe(mine_port, xml_out=tmp_path / "mine.xml", blackboard=names)
     finally:
         watch.close()
         server.shutdown()
@@ -66,6 +70,7 @@ def test_our_monitor_answers_as_btcpps_on_every_shipped_tree(tree, tmp_path):
     assert [u for u, _ in mine["status_polls"][0]] == [u for u, _ in theirs["status_polls"][0]]
     assert mine["status_polls"][0] == theirs["status_polls"][0]          # all IDLE before the first tick
     assert len(mine["tree_uuid"]) == 32
+    assert mine["blackboard"] == theirs["blackboard"]                    # ROOT, Main and every instance
 
 
 def test_statuses_go_back_to_idle_as_ten_plus_the_last_and_recording_keeps_transitions(tmp_path):
@@ -104,6 +109,28 @@ def test_statuses_go_back_to_idle_as_ten_plus_the_last_and_recording_keeps_trans
         s.close(0)
         ctx.term()
         watch.close()
+        server.shutdown()
+
+
+def test_a_port_in_use_is_one_line_naming_it_and_exit_2(capsys):
+    from executive.cli import main
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        assert main(["run", "shape_sort", "--groot", str(port), "--max-ticks", "1"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and f"port {port}" in err, err
+
+
+def test_the_monitor_listens_on_127_0_0_1_only_unless_told():
+    import zmq
+    from executive.watch.groot import GrootServer
+    server = GrootServer(free_port())
+    try:
+        for sock in (server._rep, server._pub):
+            assert sock.getsockopt(zmq.LAST_ENDPOINT).decode().startswith("tcp://127.0.0.1:")
+    finally:
         server.shutdown()
 
 
