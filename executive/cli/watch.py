@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 from executive.cli.common import emit, verb
 from executive.watch.groot import DEFAULT_PORT
@@ -16,6 +17,9 @@ def add_watch_flags(p) -> None:
                         f"(default {DEFAULT_PORT}): in Groot2, Monitor, connect to the address and port")
     p.add_argument("--btlog", default=None, metavar="FILE.btlog",
                    help="write BT.CPP's FileLogger2 log (robot time): Groot2's Log Replay, or compservo view FILE")
+    p.add_argument("--btlog-images", action="store_true",
+                   help="with --btlog: keep the wrist image every 0.5 s of robot time in FILE.images/, for "
+                        "compservo view")
     p.add_argument("--view", nargs="?", type=int, const=0, default=None, metavar="PORT",
                    help="serve the live page in the browser on PORT (default: a free port; the address is printed "
                         "to stderr)")
@@ -45,9 +49,12 @@ def watchers_for(args) -> tuple[list, list]:
     except CompservoError:
         shutdown(servers)
         raise
+    if args.btlog_images and args.btlog is None:
+        shutdown(servers)
+        raise CompservoError("--btlog-images keeps images beside a log: give --btlog FILE.btlog too")
     if args.btlog is not None:
         from executive.watch.btlog import BtlogWriter
-        watchers.append(BtlogWriter(args.btlog))
+        watchers.append(BtlogWriter(args.btlog, images=args.btlog_images))
     return watchers, servers
 
 
@@ -93,7 +100,9 @@ def cmd_view(args) -> int:
     from executive.watch.view_server import ViewServer
     payload = replay_payload(args.file)          # a bad file is an error before anything listens
     server = ViewServer(args.port, args.host)
-    server.replay(payload)
+    from executive.watch.btlog import images_dir
+    folder = images_dir(args.file if args.file.endswith(".btlog") else str(Path(args.file).with_suffix(".btlog")))
+    server.replay(payload, folder if folder.is_dir() else None)
     out = {"url": server.url, "file": args.file, "frames": len(payload["frames"]),
            "nodes": len(payload["tree"]["nodes"]), "plans": len(payload["timeline"])}
     emit(args, out, [f"compservo view: {server.url} ({out['frames']} frames of {args.file}; Ctrl-C stops)"])

@@ -23,24 +23,47 @@ class BtlogError(CompservoError):
     """A file that is not a complete BT.CPP FileLogger2 log; the message names the file and the byte offset."""
 
 
-class BtlogWriter:
-    """A watcher that writes the run's transitions to `path` (.btlog), flushed every tick."""
+IMAGE_PERIOD_US = 500_000
 
-    def __init__(self, path: str | Path):
+
+def images_dir(path: str | Path) -> Path:
+    """Where a log's wrist images go (FILE.images/, one JPEG per IMAGE_PERIOD_US of robot time, named by it)."""
+    return Path(path).with_suffix(".images")
+
+
+class BtlogWriter:
+    """A watcher that writes the run's transitions to `path` (.btlog), flushed every tick; with `images`, the
+    robot's last wrist image too, every half second of robot time, for a replay in the browser."""
+
+    def __init__(self, path: str | Path, images: bool = False):
         self.path = Path(path)
         if self.path.suffix != ".btlog":
             raise CompservoError(f"{self.path}: a FileLogger2 log's name ends in .btlog (Groot2 opens only those)")
         self._file = None
         self.transitions = 0
+        self.images = images
+        self._image_due = 0
+        self._robot = None
 
     def open(self, watch) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.images:
+            self._robot = watch.robot
+            images_dir(self.path).mkdir(exist_ok=True)
         xml = watch.layout.xml.encode()
         self._file = open(self.path, "wb")
         self._file.write(MAGIC + bytes([PROTOCOL]) + struct.pack("<i", len(xml)) + xml +
                          struct.pack("<q", round(watch.t0 * 1e6)))
 
     def tick(self, snapshot: Snapshot) -> None:
+        if self._robot is not None and snapshot.t_us >= self._image_due:
+            last = getattr(self._robot, "last_measured_rgb", None)
+            rgb = last() if last is not None else None
+            if rgb is not None:
+                import cv2
+                self._image_due = snapshot.t_us + IMAGE_PERIOD_US
+                cv2.imwrite(str(images_dir(self.path) / f"{snapshot.t_us:012d}.jpg"), rgb[..., ::-1],
+                            [cv2.IMWRITE_JPEG_QUALITY, 90])
         if snapshot.changes:
             self._file.write(b"".join(transition_bytes(snapshot.t_us, uid, s) for uid, s in snapshot.changes))
             self._file.flush()          # a run that dies leaves a log of what it did

@@ -2,7 +2,8 @@
 same labels and fills), the current plan with its parts and costs, blackboard entries, and a replay's timeline.
 
 A replay comes from a .btlog (ours or BT.CPP's) and/or an episode's result JSON beside it (same stem): the log gives
-the statuses tick by tick, the JSON the plans and parts (its ticks are robot time: tick k ran at k control periods).
+the statuses tick by tick, the JSON the plans and parts (its ticks are robot time: tick k ran at k control periods),
+and FILE.images/ beside the log the wrist images the run kept (run --btlog-images).
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import py_trees
 
 from executive.nodes.registry import BTCPP, NODES
 from executive.render import node_label, place_tree
-from executive.watch.btlog import read_btlog
+from executive.watch.btlog import images_dir, read_btlog
 from executive.watch.uids import TreeLayout, layout_from_xml
 from robots.errors import CompservoError
 from robots.protocol import CONTROL_PERIOD_S
@@ -129,8 +130,11 @@ def replay_payload(path: str | Path) -> dict:
             raise CompservoError(f"{json_path}: not JSON ({e.msg} at byte {e.pos})") from None
         if not isinstance(result, dict) or "plans" not in result:
             raise CompservoError(f"{json_path}: not an episode result (no plans; write one with run --json)")
-    frames, tree = [], None
+    frames, tree, images = [], None, []
     if log_path is not None:
+        folder = images_dir(log_path)
+        images = sorted([int(f.stem), f.name] for f in folder.glob("*.jpg") if f.stem.isdigit()) \
+            if folder.is_dir() else []
         log = read_btlog(log_path)
         layout = layout_from_xml(log.xml)
         tree = tree_payload(layout, str(log_path.name))
@@ -147,6 +151,6 @@ def replay_payload(path: str | Path) -> dict:
                  **plan_payload(events[:i + 1])} for i, e in enumerate(events)]
     period = round(CONTROL_PERIOD_S * 1e6)
     per_tick = all(f[0] == k * period for k, f in enumerate(frames))       # frame k is tick k + 1
-    return {"tree": tree, "frames": frames, "timeline": timeline, "per_tick": per_tick,
+    return {"tree": tree, "frames": frames, "timeline": timeline, "per_tick": per_tick, "images": images,
             "source": str(path), "result": None if result is None else
             {k: result.get(k) for k in ("success", "failure_reason", "ticks", "seed", "task", "robot")}}

@@ -45,6 +45,7 @@ class ViewServer:
         self.clients = 0
         self.closing = False
         self._watch = None
+        self.images: Path | None = None
         self._events_seen = 0
         self._bb_at = self._image_at = 0.0
         self._thread = threading.Thread(target=self._http.serve_forever, name="view-page", daemon=True)
@@ -130,7 +131,9 @@ class ViewServer:
             self.publish("end", {"tick": watch.last.tick, "status": root})
 
     # --- replay ----------------------------------------------------------------------------------------------
-    def replay(self, payload: dict) -> None:
+    def replay(self, payload: dict, images: Path | None = None) -> None:
+        """Serve a replay (page_data.replay_payload); `images` is the log's folder of kept wrist images."""
+        self.images = images
         self.publish("tree", payload["tree"])
         self.publish("mode", {"mode": "replay"})
         self.publish("replay", {k: v for k, v in payload.items() if k != "tree"})
@@ -167,6 +170,12 @@ class _Handler(BaseHTTPRequestHandler):
         if route == "/image.png":
             png = view.png()
             return self._send(200, png, "image/png") if png else self._send(404, b"no image yet", "text/plain")
+        if route.startswith("/replay-image/") and view.images is not None:
+            name = route.rsplit("/", 1)[1]
+            f = view.images / name
+            if name.endswith(".jpg") and name[:-4].isdigit() and f.is_file():
+                return self._send(200, f.read_bytes(), "image/jpeg")
+            return self._send(404, b"no such image", "text/plain")
         if route == "/state":
             with view._cond:
                 state = {k: json.loads(t) for k, (_, t) in view._latest.items()}

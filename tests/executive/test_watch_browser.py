@@ -39,7 +39,7 @@ def _start(argv: list[str], pattern: str, env=None) -> tuple[subprocess.Popen, s
 def test_a_live_run_and_its_replay_in_chromium(small_bank, tmp_path):
     log = tmp_path / "live.btlog"
     run, url = _start(["run", "shape_sort", "--bank", str(small_bank), "--seed", "0", "--view", "--btlog", str(log),
-                       "--linger", "30", "--json"], r"view page at (\S+)")
+                       "--btlog-images", "--linger", "30", "--json"], r"view page at (\S+)")
     page = Page()
     try:
         page.goto(url)
@@ -77,6 +77,10 @@ def test_a_live_run_and_its_replay_in_chromium(small_bank, tmp_path):
         assert last != first and 2 in last.values()
         page.screenshot(tmp_path / "replay.png")
         assert "episode" not in page.js("document.getElementById('slidertext').textContent")  # no JSON beside
+        # The wrist image the run kept nearest before that moment (run --btlog-images).
+        page.wait_for("document.getElementById('wrist').complete && document.getElementById('wrist').naturalWidth > 0")
+        kept = sorted((tmp_path / "live.images").glob("*.jpg"))
+        assert len(kept) >= 10 and page.js("document.getElementById('wrist').dataset.name") == kept[-1].name
     finally:
         view.kill()
         view.wait()

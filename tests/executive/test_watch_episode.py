@@ -43,7 +43,9 @@ def watched(small_bank, tmp_path_factory):
     servers = [GrootServer(_free_pair()), ViewServer(0)]
     try:
         log = folder / "episode.btlog"
-        watched = run_episode(EpisodeConfig(TREE, bank=small_bank, seed=SEED, btlog=log), watchers=list(servers))
+        # The log with its wrist images (run --btlog-images): every watcher there is.
+        watched = run_episode(EpisodeConfig(TREE, bank=small_bank, seed=SEED),
+                              watchers=[*servers, BtlogWriter(log, images=True)])
     finally:
         for s in servers:
             s.shutdown()
@@ -56,9 +58,10 @@ def _free_pair() -> int:
 
 
 def test_watching_does_not_change_the_episode(watched):
-    plain, seen, _ = watched
+    plain, seen, log = watched
     assert plain["ticks"] > 10 and plain["parts"]
     assert _without_wall(plain) == _without_wall(seen)
+    assert len(list(log.with_suffix(".images").glob("*.jpg"))) >= plain["ticks"] // 10 - 1
 
 
 @pytest.mark.skipif(not READER.exists(), reason=f"btlog_read.py not found at {READER}")

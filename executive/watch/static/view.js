@@ -89,6 +89,12 @@ function replayAt(i) {  // statuses after frame i, from the transitions of frame
   let entry = null;
   for (const e of replay.timeline) if (e.t_us <= t) entry = e;
   showPlan(entry || {plan: null, parts: []});
+  let image = null;
+  for (const im of replay.images) if (im[0] <= t) image = im;
+  if (image && $("wrist").dataset.name !== image[1]) {
+    $("wrist").dataset.name = image[1]; $("wrist").src = "replay-image/" + image[1];
+    $("wrist").alt = `wrist camera at ${(image[0] / 1e6).toFixed(2)} s`;
+  }
   $("slidertext").textContent = `frame ${i + 1} of ${replay.frames.length}` +
     (replay.result ? ` - episode ${replay.result.success ? "succeeded" : "failed"} after ${replay.result.ticks} ticks` : "");
 }
@@ -103,8 +109,10 @@ function setupReplay(r) {
   s.oninput = () => replayAt(Number(s.value));
   replayAt(Number(s.value));
   $("state").textContent = "replay"; $("state").className = "ended";
-  $("wrist").alt = "the log keeps no images"; $("wrist").style.display = "none";
-  $("wrist").insertAdjacentText("afterend", "the log keeps no images");
+  if (!r.images.length) {
+    $("wrist").alt = "the log keeps no images"; $("wrist").style.display = "none";
+    $("wrist").insertAdjacentText("afterend", "the log keeps no images (run --btlog-images keeps them)");
+  }
 }
 
 function connect() {
