@@ -27,7 +27,7 @@ CALLS = {
     "tree": (["tree", "sort_all", "--render", "{tmp}/tree.svg", "--json"], 0, {"tree", "inputs", "nodes", "rendered"}),
     "tree --models": (["tree", "--models", "{tmp}/models.xml", "--json"], 0, {"models"}),
     "eval --task": (["eval", "--task", "shape_sort", "--bank", "{bank}", "--demos", "3", "--episodes", "1",
-                     "--workers", "1", "--out", "{tmp}/eval", "--json"], 0, {"points"}),
+                     "--workers", "1", "--btlogs", "1", "--out", "{tmp}/eval", "--json"], 0, {"points"}),
     "eval --preset": (["eval", "--preset", "faults", "--episodes", "1", "--workers", "1", "--out", "{tmp}/faults",
                        "--json"], 0, {"points"}),
     "bench episode": (["bench", "episode", "--episodes", "1", "--json"], 0,
