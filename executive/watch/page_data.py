@@ -142,7 +142,7 @@ def replay_payload(path: str | Path) -> dict:
     elif result is not None:
         from executive.watch.uids import build_layout
         tree = tree_payload(build_layout(result["tree"]), Path(result["tree"]).name)
-        frames = [[round(t * CONTROL_PERIOD_S * 1e6), []] for t in range(result.get("ticks", 0) + 1)]
+        frames = [[round(t * CONTROL_PERIOD_S * 1e6), []] for t in range(result.get("ticks", 0))]
     events = []
     if result is not None:
         events = [{**e, "event": e.get("event", "plan")} for e in result.get("plans", [])] + result.get("parts", [])

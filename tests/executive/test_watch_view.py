@@ -95,3 +95,21 @@ def test_the_page_files_are_package_data():
                                                                REPO / "executive/watch/btcpp_builtin_models.xml"]}
     import fnmatch
     assert all(any(fnmatch.fnmatch(f, pat) for pat in data) for f in shipped), (shipped, data)
+
+
+def test_a_replay_reads_a_log_with_its_result_beside_it_or_the_result_alone(tmp_path):
+    import shutil
+    from executive.watch.page_data import replay_payload
+    example = REPO / "docs" / "examples" / "shape_sort_seed1000.btlog"
+    result = json.loads(example.with_suffix(".json").read_text())
+    both = replay_payload(example)
+    assert len(both["frames"]) == result["ticks"] and both["per_tick"]
+    assert len(both["timeline"]) == len(result["plans"]) + len(result["parts"])
+    assert both["result"]["success"] == result["success"]
+    shutil.copy(example.with_suffix(".json"), tmp_path / "alone.json")
+    alone = replay_payload(tmp_path / "alone.json")            # no statuses: the tree, the plans and parts only
+    assert len(alone["frames"]) == result["ticks"] and not any(f[1] for f in alone["frames"])
+    assert alone["timeline"] == both["timeline"] and alone["tree"]["nodes"] == both["tree"]["nodes"]
+    (tmp_path / "other.json").write_text('{"points": []}')
+    with pytest.raises(CompservoError, match="not an episode result"):
+        replay_payload(tmp_path / "other.json")
