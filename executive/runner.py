@@ -15,6 +15,7 @@ from py_trees.common import Status
 
 from executive.context import SkillContext, build_context, open_bank
 from executive.trees import load_tree, resolve_tree_path, tree_inputs
+from executive.watch import Watch
 from robots.camera import CameraFrame
 from robots.protocol import CONTROL_PERIOD_S, DEFAULT_MAX_TICKS
 
@@ -23,21 +24,27 @@ TickCallback = Callable[[py_trees.behaviour.Behaviour, int], None]
 
 
 def tick_tree(tree: py_trees.trees.BehaviourTree, ctx: SkillContext, robot, max_ticks: int,
-              before: Callable[[int], None] | None = None, after: Callable[[int], None] | None = None
-              ) -> tuple[int, Status]:
+              before: Callable[[int], None] | None = None, after: Callable[[int], None] | None = None,
+              watch: Watch | None = None) -> tuple[int, Status]:
     """Tick until the root succeeds or fails or `max_ticks` pass; (ticks, root status).
 
     Ticks are time: after each tick the robot's clock runs one control period (the simulator steps its physics,
-    a real arm's driver sleeps until then).
+    a real arm's driver sleeps until then). `watch` (Groot2, .btlog, the browser page) sees the statuses after
+    each tick, stamped with the robot's time of that tick; it only reads.
     """
     ticks, status = 0, Status.RUNNING
+    if watch is not None:
+        watch.start(robot.now())
     while ticks < max_ticks:
         ctx.tick = ticks
         if before is not None:
             before(ticks)
+        t_tick = robot.now() if watch is not None else 0.0
         tree.tick()
         robot.advance(CONTROL_PERIOD_S)
         ticks += 1
+        if watch is not None:
+            watch.after_tick(ticks, t_tick)
         if after is not None:
             after(ticks)
         status = tree.root.status
@@ -75,7 +82,7 @@ def split_events(events: list[dict]) -> dict:
 
 def run_on_robot(tree: str | Path, robot, bank: str | Path, goal: CameraFrame | None = None,
                  inputs: dict[str, str] | None = None, max_ticks: int = DEFAULT_MAX_TICKS,
-                 on_tick: TickCallback | None = None) -> dict:
+                 on_tick: TickCallback | None = None, watchers: list | None = None) -> dict:
     """One run of a task tree on a robot outside the simulator (the real cell): no scene, no ground truth.
 
     The result says what the tree did (status, failure reason, ticks, seconds on the robot's clock, plans, parts,
@@ -89,13 +96,16 @@ def run_on_robot(tree: str | Path, robot, bank: str | Path, goal: CameraFrame | 
     root = load_tree(path, ctx, inputs)
     bt = py_trees.trees.BehaviourTree(root)
     bt.setup()
+    watch = Watch(path, root, watchers, inputs, ctx, robot) if watchers else None
     t0, wall = robot.now(), time.perf_counter()
     try:
         ticks, status = tick_tree(bt, ctx, robot, max_ticks,
-                                  after=None if on_tick is None else (lambda t: on_tick(root, t)))
+                                  after=None if on_tick is None else (lambda t: on_tick(root, t)), watch=watch)
     finally:
         if root.status is Status.RUNNING:
             bt.interrupt()                      # halts the running node: the arm stops
+        if watch is not None:
+            watch.close(robot.now())
     reason = failure_reason(root) if status is Status.FAILURE else \
         "" if status is Status.SUCCESS else f"tick budget of {max_ticks} spent"
     return {"tree": str(path), "task": task, "robot": robot.name, "bank": str(bank), "demos": len(demos),
