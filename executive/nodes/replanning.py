@@ -8,6 +8,7 @@ part and retries, up to `retries` times. A time budget is BehaviorTree.CPP's `Ti
 
 import time
 
+import numpy as np
 import py_trees
 from py_trees.common import Status
 from py_trees.ports import PortInformation, PortsMixin
@@ -18,6 +19,8 @@ from executive.nodes.ports import PORTS, PlanProgress
 from robots.errors import CompservoError
 from robots.protocol import gripper_open
 
+# A retry goes back to where its part began when the arm is farther than this from there (metres).
+BACK_OFF_M = 0.005
 RETRIES = PortInformation(int, description="replans of a failed part without it, before giving up", default_value=2)
 RESTART = PortInformation(bool, description="after the last retry, with nothing held: go home and plan the whole "
                                             "task again (once per episode)", default_value=False)
@@ -56,7 +59,10 @@ class ReplanAfterPart(FollowPlan):
 
     With `restart_from_home`, a part that still fails after its retries while the gripper is open (nothing held)
     sends the robot home and the whole task is planned again from the home view, once per episode. Retries start
-    where the failed part did; when the object has left that view (pushed away, say), no part can align there.
+    where the failed part did: the arm goes back to the TCP pose it had when that part began (a grasp that closed on
+    nothing leaves the camera too near the table to see anything, nearer than the depth camera's minimum range), and
+    the remaining task is planned again from there. When the object has left that view (pushed away, say), no part
+    can align there.
     """
 
     INPUT_PORTS = {"plan": PORTS["plan"], "retries": RETRIES, "restart_from_home": RESTART}
@@ -67,6 +73,8 @@ class ReplanAfterPart(FollowPlan):
         self.retried = 0
         self.restarted = False
         self.homing = ""              # the failed part's key while going home to restart
+        self.backing = ""             # the failed part's key while going back to where it began, to retry it
+        self.part_start: np.ndarray | None = None      # the TCP pose at which the current part began
 
     def initialise(self) -> None:
         self.retries, self.restart_from_home = self.get_input("retries"), self.get_input("restart_from_home")
@@ -74,7 +82,8 @@ class ReplanAfterPart(FollowPlan):
             raise CompservoError(f"ReplanAfterPart '{self.name}': retries must be >= 0, got {self.retries}")
         self.retried = 0
         self.restarted = False
-        self.homing = ""
+        self.homing = self.backing = ""
+        self.part_start = self.ctx.robot.tcp_pose()
 
     def _replan(self, progress: PlanProgress, why: str) -> Status:
         t0 = time.perf_counter()
@@ -92,6 +101,7 @@ class ReplanAfterPart(FollowPlan):
         return Status.RUNNING
 
     def after_success(self, progress: PlanProgress) -> Status:
+        self.part_start = self.ctx.robot.tcp_pose()
         return self._replan(progress, f"part {progress.completed[-1]} done")
 
     def after_failure(self, progress: PlanProgress) -> Status:
@@ -104,6 +114,12 @@ class ReplanAfterPart(FollowPlan):
             return Status.FAILURE
         self.retried += 1
         failed = progress.plan.nodes[progress.layer - progress.start_layer].key
+        start = self.part_start
+        if start is not None and np.linalg.norm(self.ctx.robot.tcp_pose()[:3, 3] - start[:3, 3]) > BACK_OFF_M \
+                and self.ctx.robot.start_move(start, linear=True):
+            self.backing = failed
+            self.feedback_message = f"part {failed} failed: back to where it began, to retry it"
+            return Status.RUNNING
         return self._replan(progress, f"part {failed} failed (retry {self.retried} of {self.retries})")
 
     def _holding_nothing(self) -> bool:
@@ -118,6 +134,18 @@ class ReplanAfterPart(FollowPlan):
         return Status.RUNNING
 
     def tick(self):
+        if self.backing and self.status is Status.RUNNING:
+            # Back to where the failed part began: the child is not ticked until the retry has been planned.
+            state = self.ctx.robot.motion_state()
+            if state.done:
+                failed, self.backing = self.backing, ""
+                self.ctx.record("back_off", node=self.name, part=failed, error=state.error)
+                self.status = self._replan(self.get_input("plan"),
+                                           f"part {failed} failed (retry {self.retried} of {self.retries})")
+                if self.status is not Status.RUNNING:
+                    self.stop(self.status)
+            yield self
+            return
         if not (self.homing and self.status is Status.RUNNING):
             yield from super().tick()
             return
@@ -137,9 +165,9 @@ class ReplanAfterPart(FollowPlan):
         yield self
 
     def terminate(self, new_status: Status) -> None:
-        if self.homing and new_status is Status.INVALID:       # halted on the way home: stop the arm
+        if (self.homing or self.backing) and new_status is Status.INVALID:   # halted on the way: stop the arm
             self.ctx.robot.stop()
-        self.homing = ""
+        self.homing = self.backing = ""
 
 
 DECORATORS = (FollowPlan, ReplanAfterPart)

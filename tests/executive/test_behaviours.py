@@ -123,6 +123,8 @@ def test_a_grasp_that_closes_on_nothing_fails_its_part_and_is_retried(skill_cont
     for t in range(1500):
         if tick(node, skill_context, t) in (Status.SUCCESS, Status.FAILURE):
             break
+        if progress.layer == 0:
+            part_start = skill_context.robot.tcp_pose()      # where the grasp part (layer 1) will begin
         if not pushed and progress.layer == 1 and "gripper_close" in servo.feedback_message:
             sim_env.push_object(0.0, 0.12)       # the shape leaves the open fingers before they close
             pushed = True
@@ -136,6 +138,11 @@ def test_a_grasp_that_closes_on_nothing_fails_its_part_and_is_retried(skill_cont
     retry = next(e for e in events if e["event"] == "replan" and "failed" in e["why"])
     assert retry["why"] == f"part {failed[0]['part']} failed (retry 1 of 1)" and node.status is Status.RUNNING
     assert failed[0]["part"] not in [n.key for n in progress.plan.nodes]
+    # The retry is planned from where the failed part began (the closed fingers left the camera at the table).
+    back = [e for e in events if e["event"] == "back_off"]
+    assert len(back) == 1 and back[0]["part"] == failed[0]["part"] and not back[0]["error"]
+    assert events.index(back[0]) < events.index(retry)
+    np.testing.assert_allclose(skill_context.robot.tcp_pose()[:3, 3], part_start[:3, 3], atol=2e-3)
 
 
 def test_replan_after_part_restarts_from_home_once_when_a_part_fails_empty_handed(skill_context, sim_env):
