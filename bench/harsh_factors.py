@@ -101,7 +101,9 @@ def report(args) -> None:
     labels = [k for k in ("before", "after") if k in runs] + [k for k in runs if k not in ("before", "after")]
     restored = ["none"] + list(data["factors"])
     pts = {(lab, p["robot"], p["tree"], p["restored"]): p for lab in labels for p in runs[lab]["points"]}
-    panels = sorted({(p["robot"], p["tree"]) for lab in labels for p in runs[lab]["points"]})
+    trees = list(TREES) + sorted({p["tree"] for lab in labels for p in runs[lab]["points"]} - set(TREES))
+    panels = sorted({(p["robot"], p["tree"]) for lab in labels for p in runs[lab]["points"]},
+                    key=lambda rt: (rt[0], trees.index(rt[1])))
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.8), sharey=True, squeeze=False)
     width = 0.8 / len(labels)
     for ax, (robot, tree) in zip(axes[0], panels):
