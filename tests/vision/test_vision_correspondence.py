@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 from robots.camera import backproject
 from robots.errors import CompservoError
-from skills.vision.correspondence import correspondences
+from skills.vision.correspondence import correspondences, planar_correspondences
 from skills.vision.flow import OracleFlow
 
 H, W = 120, 160
@@ -170,3 +170,31 @@ def test_size_mismatches_raise_with_both_sizes(planar_scene):
         correspondences(s["demo_depth"], s["mask"], K_DEMO, s["flow"][::2, ::2], s["live_depth"], K_LIVE)
     with pytest.raises(CompservoError, match=r"160x120.*80x60"):
         correspondences(s["demo_depth"], s["mask"], K_DEMO, s["flow"], s["live_depth"][::2, ::2], K_LIVE)
+
+
+def _looming(scale: float, shift=(3.0, -2.0), size: int = 96):
+    """A mask and a flow field that moves every pixel by a similarity about the image centre (scale, a shift)."""
+    v, u = np.mgrid[:size, :size].astype(np.float64)
+    c = (size - 1) / 2
+    mask = (abs(u - c) < 25) & (abs(v - c) < 20)
+    uv = np.stack([(u - c) * (scale - 1) + shift[0], (v - c) * (scale - 1) + shift[1]], axis=-1).astype(np.float32)
+    K = np.array([[100.0, 0, c], [0, 100.0, c], [0, 0, 1]])
+    return mask, uv, K
+
+
+@pytest.mark.parametrize("use_scale", [False, True])
+def test_planar_correspondences_hold_the_height_unless_asked_for_the_looming(use_scale):
+    """No depth anywhere: both sides lifted at the depth prior, the live side at z / scale only with use_scale."""
+    mask, uv, K = _looming(1.05)
+    c = planar_correspondences(np.zeros(mask.shape, np.float32), mask, K, uv, K, 0.15, 32, 4000,
+                               use_scale=use_scale)
+    assert c is not None and len(c) == mask.sum() and c.counts == {"planar": int(mask.sum())}
+    np.testing.assert_allclose(c.demo_points[:, 2], 0.15)
+    np.testing.assert_allclose(c.live_points[:, 2], 0.15 / 1.05 if use_scale else 0.15, rtol=1e-3)
+    np.testing.assert_allclose(c.live_pixels, c.demo_pixels + uv[c.demo_pixels[:, 1].astype(int),
+                                                                 c.demo_pixels[:, 0].astype(int)], atol=1e-4)
+
+
+def test_planar_correspondences_need_a_depth_or_a_prior():
+    mask, uv, K = _looming(1.0)
+    assert planar_correspondences(np.zeros(mask.shape, np.float32), mask, K, uv, K, None, 32, 4000) is None
