@@ -98,7 +98,8 @@ def report(args) -> None:
     import numpy as np
     data = json.loads(Path(args.out).read_text())
     runs = data["runs"]
-    labels = [k for k in ("before", "after") if k in runs] + [k for k in runs if k not in ("before", "after")]
+    order = ("before", "partway", "after")               # the file's runs in the order the work went
+    labels = [k for k in order if k in runs] + [k for k in runs if k not in order]
     restored = ["none"] + list(data["factors"])
     pts = {(lab, p["robot"], p["tree"], p["restored"]): p for lab in labels for p in runs[lab]["points"]}
     trees = list(TREES) + sorted({p["tree"] for lab in labels for p in runs[lab]["points"]} - set(TREES))
