@@ -142,6 +142,9 @@ def cmd_bench_servo(args) -> int:
         res = bench_servo(args.robot, trials=args.trials, seed=args.seed, presets=presets, progress=bar)
     lines = [f"servo step at {res['image']} on one thread, {res['machine']['cpu']} ({res['robot']}):"]
     for name, r in res["presets"].items():
+        if "compute" not in r:          # no trial's first alignment succeeded: nothing was timed
+            lines.append(f"  {name}: no servo step aligned in {args.trials} trial(s)")
+            continue
         parts = ", ".join(f"{k} {r[k]['median_ms']:.1f}" for k in ("flow", "fit", "prior", "ik", "smoothing")
                           if k in r)
         near = r.get("compute_near", {}).get("median_ms", float("nan"))
