@@ -192,12 +192,11 @@ def bench_watch(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", progre
     a .btlog and the page (one event-stream client connected). Per tick: the wall time of Watch.after_tick (the
     status snapshot and every watcher); per episode: the ticking wall time with and without. The results also
     say whether the watched episodes were the same (apart from wall times)."""
-    import json
     import socket
     import tempfile
     import threading
 
-    from executive.evaluation.episode import EpisodeConfig, run_episode
+    from executive.evaluation.episode import EpisodeConfig, run_episode, without_wall_times
     from executive.watch.groot import GrootServer
     from executive.watch.view_server import ViewServer
 
@@ -210,11 +209,6 @@ def bench_watch(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", progre
                 except OSError:
                     continue
                 return a.getsockname()[1]
-
-    def strip(o):
-        if isinstance(o, dict):
-            return {k: strip(v) for k, v in o.items() if "wall" not in k}
-        return [strip(v) for v in o] if isinstance(o, list) else o
 
     per_tick, plain_walls, watched_walls, same = [], [], [], []
     with single_thread(), tempfile.TemporaryDirectory(prefix="compservo-bench-watch-") as tmp:
@@ -235,7 +229,7 @@ def bench_watch(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", progre
             per_tick += rec.watch.seconds
             plain_walls.append(plain["wall_seconds_ticking"] / plain["ticks"])
             watched_walls.append(watched["wall_seconds_ticking"] / watched["ticks"])
-            same.append(json.dumps(strip(plain), sort_keys=True) == json.dumps(strip(watched), sort_keys=True))
+            same.append(without_wall_times(plain) == without_wall_times(watched))
             if progress is not None:
                 progress.update(1)
     ms = np.asarray(per_tick) * 1e3

@@ -7,6 +7,7 @@ fields whose names contain "wall"; everything else is the same for the same seed
 """
 from __future__ import annotations
 
+import json
 import logging
 import time
 from dataclasses import dataclass, field
@@ -69,6 +70,16 @@ def _driver(env: TaskEnv, cfg: EpisodeConfig):
         from robots.real.standin import standin_robot
         return standin_robot(env.robot, load_cell("ur3-real"))
     raise CompservoError(f"unknown driver '{cfg.driver}'; choose sim or ur-rtde-standin")
+
+
+def without_wall_times(result: dict) -> str:
+    """An episode's result as canonical JSON without its wall-clock keys: what must be the same when only the
+    machine's speed differs (a video, the watchers, a rerun of the same seed)."""
+    def strip(o):
+        if isinstance(o, dict):
+            return {k: strip(v) for k, v in o.items() if "wall" not in k}
+        return [strip(v) for v in o] if isinstance(o, list) else o
+    return json.dumps(strip(result), sort_keys=True)
 
 
 def run_episode(cfg: EpisodeConfig, on_tick: TickCallback | None = None, progress_factory=None,

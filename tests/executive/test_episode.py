@@ -4,21 +4,11 @@ import json
 import numpy as np
 import pytest
 
-from executive.evaluation.episode import EpisodeConfig, run_episode
+from executive.evaluation.episode import EpisodeConfig, run_episode, without_wall_times
 from executive.evaluation.faults import FaultyCamera, parse_fault
 from robots.errors import CompservoError
 
 pytestmark = pytest.mark.slow
-
-
-def _without_wall(result: dict) -> str:
-    def strip(o):
-        if isinstance(o, dict):
-            return {k: strip(v) for k, v in o.items() if "wall" not in k}
-        if isinstance(o, list):
-            return [strip(v) for v in o]
-        return o
-    return json.dumps(strip(result), sort_keys=True)
 
 
 def test_shape_sort_episode_succeeds_and_reports_every_plan_and_part(small_bank):
@@ -35,7 +25,7 @@ def test_shape_sort_episode_succeeds_and_reports_every_plan_and_part(small_bank)
 def test_same_seed_twice_gives_the_same_result_apart_from_wall_times(small_bank):
     a = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=3))
     b = run_episode(EpisodeConfig("shape_sort", bank=small_bank, seed=3))
-    assert _without_wall(a) == _without_wall(b)
+    assert without_wall_times(a) == without_wall_times(b)
 
 
 def test_a_tree_written_here_from_shipped_nodes_runs(small_bank, tmp_path):
@@ -170,7 +160,7 @@ def test_a_video_shows_every_tick_and_leaves_the_episode_unchanged(small_bank, t
         stream = container.streams.video[0]
         frames = list(container.decode(stream))
     assert len(frames) == filmed.pop("video_frames") and (stream.width, stream.height) == (768, 480)
-    assert _without_wall(filmed) == _without_wall(plain)
+    assert without_wall_times(filmed) == without_wall_times(plain)
 
 
 def test_a_btcpp_timeout_counts_simulated_time(small_bank, tmp_path):

@@ -4,13 +4,12 @@ BehaviorTree.CPP's reader (shared/tools) with transitions for every node that ra
 events; a BT.CPP-written .btlog of the same tree has the same header layout and UIDs."""
 from __future__ import annotations
 
-import json
 import subprocess
 
 import pytest
 
 from executive.cli import main
-from executive.evaluation.episode import EpisodeConfig, run_episode
+from executive.evaluation.episode import EpisodeConfig, run_episode, without_wall_times
 from executive.trees import load_tree
 from executive.watch.btlog import BtlogWriter, read_btlog
 from executive.watch.statuses import FAILURE, RUNNING, SUCCESS
@@ -21,16 +20,6 @@ from watch_reference import MODELS, REF, READER, missing, read_btlog_with_tool, 
 pytestmark = pytest.mark.slow
 TREE = "shape_sort"
 SEED = 0
-
-
-def _without_wall(result: dict) -> str:
-    def strip(o):
-        if isinstance(o, dict):
-            return {k: strip(v) for k, v in o.items() if "wall" not in k}
-        if isinstance(o, list):
-            return [strip(v) for v in o]
-        return o
-    return json.dumps(strip(result), sort_keys=True)
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +49,7 @@ def _free_pair() -> int:
 def test_watching_does_not_change_the_episode(watched):
     plain, seen, log = watched
     assert plain["ticks"] > 10 and plain["parts"]
-    assert _without_wall(plain) == _without_wall(seen)
+    assert without_wall_times(plain) == without_wall_times(seen)
     assert len(list(log.with_suffix(".images").glob("*.jpg"))) >= plain["ticks"] // 10 - 1
 
 
