@@ -104,12 +104,6 @@ class AlignmentConfig:
     # should be, and nothing would stand under the mask. Above this height a plane fitted to an object's top lies
     # farther than `max_table_shift` from the table's and the gate is silent; the shapes stand 30 mm, the lid 65.
     object_gate_min_height: float = 0.015  # metres
-    # Below the depth camera's minimum range (correspondence.planar_correspondences) the height is held, not taken
-    # from the looming of the flow: on a plain shape (harsh, dev seed 8804) the scale of the similarity fitted to DIS
-    # inside the mask jumped between 0.84 and 1.03 from one step to the next (up to 30 mm of height at 0.16 m) and the
-    # pre_grasp servo never settled; holding the height it converged in 2 steps, and 3 of 6 failed harsh
-    # flowcontrol episodes (pre_grasp not converged, closes on nothing) succeeded (dev seeds 8802-8808).
-    planar_scale: bool = False
 
     def __post_init__(self):
         if self.mode not in ALIGNMENT_MODES:
@@ -299,7 +293,7 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
     timings = {"flow": t1 - t0}
     if len(corr) < config.min_points:
         planar = planar_correspondences(view.depth, mask, view.K, uv, obs.intrinsics, view.depth_prior,
-                                        config.min_points, config.max_points, config.seed, config.planar_scale)
+                                        config.min_points, config.max_points, config.seed)
         if planar is not None:
             corr, prior_name = planar, f"{prior_name}+planar"
     if len(corr) < config.min_points:

@@ -145,26 +145,30 @@ def correspondences(demo_depth: np.ndarray, demo_mask: np.ndarray, K_demo: np.nd
 
 def planar_correspondences(demo_depth: np.ndarray, mask: np.ndarray, K_demo: np.ndarray, uv: np.ndarray,
                            K_live: np.ndarray, depth_prior: float | None, min_points: int, max_points: int,
-                           seed: int = 0, use_scale: bool = False) -> Correspondences | None:
+                           seed: int = 0) -> Correspondences | None:
     """Correspondences without measured depth: the masked surface taken as a plane facing the camera.
 
     Below an active-stereo camera's minimum range (a close-up before a grasp or at an insertion) neither view has
     depth at the mask. The flow still gives the image motion; a 2-D similarity is fitted to it (RANSAC). The demo
-    side is lifted at the keyframe's depth prior z, `depth_prior` (its own masked median when it has depth: the live
-    view may be the one too close), and the live side at the same z: the servo holds the camera's height, which the
-    feed-forward from the last keyframe with depth set, and moves as image-based visual servoing with an estimated
-    depth does (the estimate only scales the steps; where the flow is zero the views match). With `use_scale` the
-    live side is lifted at z / the similarity's scale, so the looming of the image moves the camera in height too;
-    on a plain object that scale is DIS's guess inside a uniform mask (see AlignmentConfig.planar_scale). None when
-    the flow cannot support it.
+    side is lifted at the keyframe's own masked median depth where it has one, else at `depth_prior` z.
+
+    Which side lacks depth decides the height:
+    - the keyframe has depth and the live view has none: the live camera is nearer than the keyframe's, and the live
+      side is lifted at z / the similarity's scale, so the looming of the image moves the camera back up into range;
+    - the keyframe has none either (a close-up demo keyframe): the live side is lifted at the same z and the servo
+      holds the camera's height, which the feed-forward from the last keyframe with depth set. It then moves as
+      image-based visual servoing with an estimated depth does (the estimate only scales the steps; where the flow
+      is zero the views match). On a plain shape the scale of a similarity fitted to DIS inside a uniform mask is
+      no measurement: under harsh (dev seed 8804) it jumped between 0.84 and 1.03 from step to step, up to 30 mm of
+      height at 0.16 m, and pre_grasp never settled; holding the height it converged in 2 steps.
+    None when the flow cannot support it.
     """
-    z_prior = depth_prior
+    z = demo_depth[mask]
+    z = z[np.isfinite(z) & (z > 0)]
+    demo_has_depth = z.size >= max(min_points, 0.5 * np.count_nonzero(mask))
+    z_prior = float(np.median(z)) if demo_has_depth else depth_prior
     if z_prior is None:
-        z = demo_depth[mask]
-        z = z[np.isfinite(z) & (z > 0)]
-        if z.size < min_points:
-            return None
-        z_prior = float(np.median(z))
+        return None
     v, u = np.nonzero(mask)
     f = uv[v, u]
     ok = np.all(np.isfinite(f), axis=1)
@@ -189,7 +193,7 @@ def planar_correspondences(demo_depth: np.ndarray, mask: np.ndarray, K_demo: np.
                                                       - max_points, replace=False))]] = False
     demo_px, live_px = demo_px[keep], live_px[keep]
     z_demo = np.full(len(demo_px), z_prior)
-    z_live = z_demo / scale if use_scale else z_demo
+    z_live = z_demo / scale if demo_has_depth else z_demo
     return Correspondences(backproject(demo_px[:, 0], demo_px[:, 1], z_demo, K_demo),
                            backproject(live_px[:, 0], live_px[:, 1], z_live, K_live),
                            demo_px, live_px, counts={"planar": int(len(demo_px))})

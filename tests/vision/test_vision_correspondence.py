@@ -182,15 +182,17 @@ def _looming(scale: float, shift=(3.0, -2.0), size: int = 96):
     return mask, uv, K
 
 
-@pytest.mark.parametrize("use_scale", [False, True])
-def test_planar_correspondences_hold_the_height_unless_asked_for_the_looming(use_scale):
-    """No depth anywhere: both sides lifted at the depth prior, the live side at z / scale only with use_scale."""
+@pytest.mark.parametrize("keyframe_has_depth", [False, True])
+def test_planar_correspondences_hold_the_height_only_where_the_keyframe_has_no_depth(keyframe_has_depth):
+    """No live depth: both sides lifted at the keyframe's depth (or the prior without one); the live side at z / scale
+    only where the keyframe has depth, i.e. the live camera is the one too close."""
     mask, uv, K = _looming(1.05)
-    c = planar_correspondences(np.zeros(mask.shape, np.float32), mask, K, uv, K, 0.15, 32, 4000,
-                               use_scale=use_scale)
+    demo_depth = np.full(mask.shape, 0.2 if keyframe_has_depth else 0.0, np.float32)
+    c = planar_correspondences(demo_depth, mask, K, uv, K, 0.15, 32, 4000)
+    z = 0.2 if keyframe_has_depth else 0.15
     assert c is not None and len(c) == mask.sum() and c.counts == {"planar": int(mask.sum())}
-    np.testing.assert_allclose(c.demo_points[:, 2], 0.15)
-    np.testing.assert_allclose(c.live_points[:, 2], 0.15 / 1.05 if use_scale else 0.15, rtol=1e-3)
+    np.testing.assert_allclose(c.demo_points[:, 2], z)
+    np.testing.assert_allclose(c.live_points[:, 2], z / 1.05 if keyframe_has_depth else z, rtol=1e-3)
     np.testing.assert_allclose(c.live_pixels, c.demo_pixels + uv[c.demo_pixels[:, 1].astype(int),
                                                                  c.demo_pixels[:, 0].astype(int)], atol=1e-4)
 
