@@ -92,7 +92,7 @@ def grid(trees: list[str], task: str, robot: str, bank: str | Path, partitions: 
 # Episodes per point: 20 keeps every preset under an hour on 2 workers (a Wilson interval of about ±20 points
 # at 50 %, ±10 at 95 %); --episodes asks for more.
 EPISODES = 20
-WORLDS = {"e1": ("ideal", "realistic", "harsh"), "e2": ("ideal", "realistic"), "e3": ("ideal", "realistic"),
+WORLDS = {"e1": ("ideal", "realistic", "plain", "harsh"), "e2": ("ideal", "realistic"), "e3": ("ideal", "realistic"),
           "e4": ("ideal", "realistic"), "faults": ("ideal", "realistic")}
 
 

@@ -11,7 +11,7 @@ from robots.errors import CompservoError
 
 
 PRESET_ORDER = ("e1", "e2", "e3", "e4", "faults")
-WORLD_ORDER = ("ideal", "realistic", "harsh")
+WORLD_ORDER = ("ideal", "realistic", "plain", "harsh")
 # The paper's numbers: Table I (% success, trapeze / oval / mean), Table II (of 20 trials on the real UR3:
 # position / grasp / orientation / success), Fig. 5's baseline (mean reward).
 PAPER = {
