@@ -3,8 +3,8 @@
     python bench/paper.py [--presets e1,e2,e3,e4,faults] [--worlds ideal,realistic] [--episodes 20] [--workers 2]
     python bench/paper.py --tables [--allow-mixed-commits]
 
-Each preset runs under each of its worlds (e1: ideal, realistic, plain, harsh; the others: ideal, realistic; --worlds
-restricts them), resumes from $COMPSERVO_HOME/eval/NAME_WORLD/results.jsonl and writes
+Each preset runs under each of its worlds (e1 and e4: ideal, realistic, plain, harsh; the others: ideal,
+realistic; --worlds restricts them), resumes from $COMPSERVO_HOME/eval/NAME_WORLD/results.jsonl and writes
 docs/results/NAME_WORLD.json (see executive/evaluation/presets.py for what each one runs). --tables only rebuilds
 docs/RESULTS.md and docs/results/*.png from those files (executive/evaluation/report.py), refusing files from different
 commits unless --allow-mixed-commits.

@@ -93,7 +93,7 @@ def grid(trees: list[str], task: str, robot: str, bank: str | Path, partitions: 
 # at 50 %, ±10 at 95 %); --episodes asks for more.
 EPISODES = 20
 WORLDS = {"e1": ("ideal", "realistic", "plain", "harsh"), "e2": ("ideal", "realistic"), "e3": ("ideal", "realistic"),
-          "e4": ("ideal", "realistic"), "faults": ("ideal", "realistic")}
+          "e4": ("ideal", "realistic", "plain", "harsh"), "faults": ("ideal", "realistic")}
 
 
 def _point(label: str, params: dict, tree: str, task: str, robot: str, bank: Path, episodes: int, realism: str,
