@@ -108,7 +108,10 @@ def _claim(claim: str, world: str, comparisons: list[tuple[str, dict, str, dict]
     return {"claim": claim, "world": world, "evidence": evidence, "verdict": combine(verdicts)}
 
 
-GOALS = (("e1", "the paper's method, 3-P, 10 demos, iiwa", {"robot": "iiwa", "arm": "3-P", "demos": 10}, 0.90),
+# A goal per world where the worlds ask for different ones (issue 22: the paper's method at 10 demos ≥ 70 % under
+# harsh), else one for every world.
+GOALS = (("e1", "the paper's method, 3-P, 10 demos, iiwa", {"robot": "iiwa", "arm": "3-P", "demos": 10},
+          {"harsh": 0.70, "*": 0.90}),
          ("e1", "the paper's method, 3-P fs, 10 demos, UR3", {"robot": "ur3", "arm": "3-P", "demos": 10,
                                                             "similarity": "fs"}, 0.85),
          ("e3", "cross-task, 10 shape-sort demos + 1, inverted sum", {"combiner": "inverted_sum",
@@ -124,6 +127,8 @@ def goals(results: dict) -> list[dict]:
         pts = data["points"]
         for g_preset, what, want, goal in GOALS:
             p = one_point(pts, **want) if preset == g_preset else None
+            if isinstance(goal, dict):
+                goal = goal.get(world, goal["*"])
             if p:
                 rows.append({"goal": f"{what} ≥ {100 * goal:.0f} %", "world": world, "measured": _count(p),
                              "met": p["success_rate"] >= goal, "interval_clears": p["ci95"][0] >= goal})

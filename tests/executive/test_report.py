@@ -4,7 +4,7 @@ import json
 import pytest
 
 from executive.evaluation.stats import wilson_ci
-from executive.evaluation.report import NOTES_MARKER, claims, compare, pooled, write_results_md
+from executive.evaluation.report import NOTES_MARKER, claims, compare, goals, pooled, write_results_md
 from executive.evaluation.results import check_provenance, load_results
 from robots.errors import CompservoError
 
@@ -60,6 +60,16 @@ def test_claims_table_has_a_row_per_claim_and_world(results_dir):
                                                        "every arm > FlowControl")} == {"tie"}
     assert rows[("goal conditioning helps", "realistic")]["verdict"] == "held"
     assert "38/40" in rows[("goal conditioning helps", "realistic")]["evidence"]
+
+
+def test_the_iiwa_goal_is_lower_under_harsh_only(results_dir):
+    """e1's 3-P at 10 demos: ≥ 90 % in every world but harsh, ≥ 70 % there (15/20 = 75 % meets only harsh's)."""
+    _write(results_dir, "e1_harsh", _e1({a: (lambda n: 15) for a in ("FlowControl", "1-P", "2-P", "3-P",
+                                                                     "3-P + recovery")}))
+    rows = {(r["goal"], r["world"]): r for r in goals(load_results(results_dir))}
+    assert rows[("the paper's method, 3-P, 10 demos, iiwa ≥ 70 %", "harsh")]["met"]
+    assert not rows[("the paper's method, 3-P, 10 demos, iiwa ≥ 90 %", "realistic")]["met"]
+    assert ("the paper's method, 3-P, 10 demos, iiwa ≥ 90 %", "harsh") not in rows
 
 
 def test_results_md_shows_worlds_side_by_side_with_intervals_and_keeps_notes(results_dir):
