@@ -2,14 +2,15 @@
 still on the table from one that is done (sorted, or placed on the surface), from the home view?
 
     python bench/goal_reached.py [--task shape_sort|pick_and_place] [--scenes 40] [--first-seed 7200]
-                                 [--robot iiwa] [--threshold T]
+                                 [--robot iiwa] [--threshold T] [--realism realistic|plain|harsh]
 
-Each scene is a realistic-world scene of the task with the trapeze and the oval on the table and the robot at home.
+Each scene is a scene of the task in the world of --realism (default realistic) with the trapeze and the oval on the table and the robot at home.
 In every scene one of the two (alternating) is made done, as a done shape ends: put into its hole in the sorter,
 or on its spot of the surface (simulator truth sets up the scene; the condition never reads it). GoalReached(goal=
 bank:SHAPE:start) is asked for both shapes: it should fail for the done one and succeed for the one still on the
-table. The goals are the task's default multi-object bank's demos ($COMPSERVO_HOME, recorded on first use). Writes
-docs/results/goal_reached.json (shape sort) or goal_reached_pick_and_place.json: every score, the accuracy at the
+table. The goals are the task's default multi-object bank's demos ($COMPSERVO_HOME, recorded on first use under the
+profile). Writes docs/results/goal_reached.json (shape sort) or goal_reached_pick_and_place.json, with a suffix
+_PROFILE outside realistic: every score, the accuracy at the
 threshold (default: GoalReached's), the score ranges of both classes, the commit.
 """
 import argparse
@@ -42,20 +43,24 @@ def main() -> None:
     ap.add_argument("--robot", default="iiwa")
     ap.add_argument("--threshold", type=float, default=GOAL_REACHED_THRESHOLD)
     ap.add_argument("--similarity", default="keypoints", help="GoalReached's measure: keypoints (default), fs, vinn")
-    ap.add_argument("--out", default=None, help="default: docs/results/goal_reached[_pick_and_place].json")
+    ap.add_argument("--realism", default="realistic", help="the world's profile (default realistic)")
+    ap.add_argument("--out", default=None,
+                    help="default: docs/results/goal_reached[_pick_and_place][_PROFILE].json")
     args = ap.parse_args()
-    out_path = args.out or ("docs/results/goal_reached.json" if args.task == "shape_sort"
-                            else f"docs/results/goal_reached_{args.task}.json")
+    suffix = ("" if args.task == "shape_sort" else f"_{args.task}") + \
+        ("" if args.realism == "realistic" else f"_{args.realism}")
+    out_path = args.out or f"docs/results/goal_reached{suffix}.json"
     check(args.first_seed, "development")
     check(args.first_seed + args.scenes - 1, "development")
-    bank_dir = default_bank(args.task, args.robot, every_shape=True)
+    bank_dir = default_bank(args.task, args.robot, every_shape=True, realism=args.realism)
     demos = open_bank(bank_dir, args.task, args.robot)
     spots = {"place_spots": True} if args.task == "pick_and_place" else {}
     rows = []
     with single_thread():
         for i in range(args.scenes):
             seed = args.first_seed + i
-            env = make_env(args.task, args.robot, objects=OBJECTS, target_object="all", **spots)
+            env = make_env(args.task, args.robot, objects=OBJECTS, target_object="all", realism=args.realism,
+                           **spots)
             try:
                 env.reset(seed=seed)
                 done_shape = OBJECTS[i % 2]
@@ -74,7 +79,7 @@ def main() -> None:
     on = [r["score"] for r in rows if r["on_table"]]
     off = [r["score"] for r in rows if not r["on_table"]]
     correct = sum(r["reached"] == r["on_table"] for r in rows)
-    out = {"machine": machine(), **provenance(), "task": args.task, "robot": args.robot, "realism": "realistic",
+    out = {"machine": machine(), **provenance(), "task": args.task, "robot": args.robot, "realism": args.realism,
            "similarity": args.similarity,
            "first_seed": args.first_seed, "scenes": args.scenes, "threshold": args.threshold,
            "accuracy": round(correct / len(rows), 4), "checks": len(rows), "correct": correct,
