@@ -2,15 +2,16 @@
 still on the table from one that is done (sorted, or placed on the surface), from the home view?
 
     python bench/goal_reached.py [--task shape_sort|pick_and_place] [--scenes 40] [--first-seed 7200]
-                                 [--robot iiwa] [--threshold T] [--realism realistic|plain|harsh]
+                                 [--robot iiwa] [--threshold T] [--similarity keypoints|objects|fs|vinn]
+                                 [--realism realistic|plain|harsh]
 
-Each scene is a scene of the task in the world of --realism (default realistic) with the trapeze and the oval on the table and the robot at home.
-In every scene one of the two (alternating) is made done, as a done shape ends: put into its hole in the sorter,
+Each scene is a scene of the task in the world of --realism (default realistic), with the trapeze and the oval on
+the table and the robot at home. In every scene one of the two (alternating) is made done, as a done shape ends: put into its hole in the sorter,
 or on its spot of the surface (simulator truth sets up the scene; the condition never reads it). GoalReached(goal=
 bank:SHAPE:start) is asked for both shapes: it should fail for the done one and succeed for the one still on the
 table. The goals are the task's default multi-object bank's demos ($COMPSERVO_HOME, recorded on first use under the
-profile). Writes docs/results/goal_reached.json (shape sort) or goal_reached_pick_and_place.json, with a suffix
-_PROFILE outside realistic: every score, the accuracy at the
+profile). Writes docs/results/goal_reached.json (shape sort, realistic, keypoints), with _pick_and_place, _PROFILE
+and _SIMILARITY added for another task, world or measure: every score, the accuracy at the
 threshold (default: GoalReached's), the score ranges of both classes, the commit.
 """
 import argparse
@@ -42,13 +43,13 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=7200)
     ap.add_argument("--robot", default="iiwa")
     ap.add_argument("--threshold", type=float, default=GOAL_REACHED_THRESHOLD)
-    ap.add_argument("--similarity", default="keypoints", help="GoalReached's measure: keypoints (default), fs, vinn")
+    ap.add_argument("--similarity", default="keypoints", help="GoalReached's measure: keypoints (default), objects, fs, vinn")
     ap.add_argument("--realism", default="realistic", help="the world's profile (default realistic)")
     ap.add_argument("--out", default=None,
-                    help="default: docs/results/goal_reached[_pick_and_place][_PROFILE].json")
+                    help="default: docs/results/goal_reached[_pick_and_place][_PROFILE][_SIMILARITY].json")
     args = ap.parse_args()
-    suffix = ("" if args.task == "shape_sort" else f"_{args.task}") + \
-        ("" if args.realism == "realistic" else f"_{args.realism}")
+    suffix = "".join(f"_{v}" for v, default in ((args.task, "shape_sort"), (args.realism, "realistic"),
+                                                  (args.similarity, "keypoints")) if v != default)
     out_path = args.out or f"docs/results/goal_reached{suffix}.json"
     check(args.first_seed, "development")
     check(args.first_seed + args.scenes - 1, "development")

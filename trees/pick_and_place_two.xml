@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- Put the trapeze and then the oval on the red surface, each on its own spot (run with both on the table:
      compservo run pick_and_place_two - -objects trapeze,oval). A shape that the home view does not show lying on
-     the table (already placed, or not in this scene) is skipped; otherwise plan over that shape's demos towards its goal (the
+     the table (already placed, or not in this scene; "objects": seen by depth, so plain shapes count too) is skipped; otherwise plan over that shape's demos towards its goal (the
      bank's view of it on its spot), servo the plan part by part with replanning and retries, and go home. -->
 <root BTCPP_format="4" main_tree_to_execute="Main">
   <BehaviorTree ID="Main">
@@ -18,7 +18,8 @@
   <BehaviorTree ID="PlaceShape">
     <Fallback name="skip_or_place">
       <Inverter name="not_on_table">
-        <GoalReached name="on_table" goal="{on_table}" score="{on_table_score}"/>
+        <GoalReached name="on_table" goal="{on_table}" similarity="objects" threshold="0.28"
+                     score="{on_table_score}"/>
       </Inverter>
       <Sequence name="place">
         <PlanPath name="plan_path" shape="{shape}" goal="{goal}" partition="{partition}" similarity="{similarity}"

@@ -1,7 +1,8 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- Sort every shape on the table (run with objects on it: compservo run sort_all - -objects trapeze,oval).
      One step per shape, in a fixed order: a shape that the home view does not show lying on the table (already
-     sorted, or not in this scene) is skipped; otherwise plan over that shape's demos towards its goal (the bank's view of it in
+     sorted, or not in this scene; "objects": the shape's demo-start object among what depth shows standing on the
+     table, so plain shapes count too) is skipped; otherwise plan over that shape's demos towards its goal (the bank's view of it in
      its hole), servo the plan part by part with replanning and retries, and go home to look for the next. -->
 <root BTCPP_format="4" main_tree_to_execute="Main">
   <BehaviorTree ID="Main">
@@ -20,7 +21,8 @@
   <BehaviorTree ID="SortShape">
     <Fallback name="skip_or_sort">
       <Inverter name="not_on_table">
-        <GoalReached name="on_table" goal="{on_table}" score="{on_table_score}"/>
+        <GoalReached name="on_table" goal="{on_table}" similarity="objects" threshold="0.28"
+                     score="{on_table_score}"/>
       </Inverter>
       <Sequence name="sort">
         <PlanPath name="plan_path" shape="{shape}" goal="{goal}" partition="{partition}" similarity="{similarity}"

@@ -10,6 +10,13 @@ the live view under one rigid motion, 1 - exp(-inliers / 30), wherever the objec
 what the goal shows is there; how near its pose is to a demo's (which the graph's keypoint score also weighs, to
 choose among demos) does not matter, and FS, an appearance difference on the goal's mask, scores an absent yellow
 shape on a brownish table as similar (bench/goal_reached.py measured both).
+
+Keypoints need texture: on plain shapes (`--realism plain`) they score 0 for a shape on the table and a sorted one
+alike. The trees that skip a shape already done (`sort_all`, `pick_and_place_two`) ask with `similarity="objects"`
+(skills/vision/similarity/objects.py: the goal view's object among what depth shows standing on the table) and
+`threshold="0.28"`, measured with bench/goal_reached.py on 40 development scenes per task and world (the
+home view): a shape on the table scored 0.29-0.97 and a done one 0.002-0.27, but for one each under harsh, where
+plain distractors stand beside the shapes (0.17 on the table, 0.35 placed).
 """
 import py_trees
 from py_trees.common import Status
@@ -53,9 +60,11 @@ class GoalReached(PortsMixin, py_trees.behaviour.Behaviour):
     INPUT_PORTS = {
         "goal": PortInformation(str | Goal, description=f"the goal to compare the live view with: {GOAL_FORMS}"),
         "similarity": PortInformation(str, description="keypoints (evidence that the goal's objects are seen, "
-                                                       "wherever they lie), fs or vinn", default_value="keypoints"),
+                                                       "wherever they lie), objects (the goal's object standing on "
+                                                       "the table, from depth: plain shapes too), fs or vinn",
+                                      default_value="keypoints"),
         "threshold": PortInformation(float, description="score in [0, 1] at which the goal counts as reached (the "
-                                                        "default is measured for keypoints)",
+                                                        "default is measured for keypoints; objects: 0.28)",
                                      default_value=GOAL_REACHED_THRESHOLD),
     }
     OUTPUT_PORTS = {"score": PortInformation(float, description="the best similarity of the live view to the goal")}

@@ -37,9 +37,12 @@ def test_is_holding_fails_open_and_closed_on_nothing_and_succeeds_on_a_grasped_s
     assert np.array_equal(_still(robot), q) and not robot.motion_state().moving
 
 
-def test_goal_reached_sees_the_shape_on_the_table_and_not_once_it_is_sorted(skill_context, sim_env):
+@pytest.mark.parametrize("similarity, threshold", [("keypoints", 0.14), ("objects", 0.28)])
+def test_goal_reached_sees_the_shape_on_the_table_and_not_once_it_is_sorted(skill_context, sim_env, similarity,
+                                                                             threshold):
     robot = sim_env.robot
-    node = prepare_node(GoalReached, skill_context, goal="bank:trapeze:start")
+    node = prepare_node(GoalReached, skill_context, goal="bank:trapeze:start", similarity=similarity,
+                        threshold=threshold)
     q = _still(robot)
     node.tick_once()
     on_table = node.get_last_output("score")

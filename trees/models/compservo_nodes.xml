@@ -8,8 +8,8 @@
     <Condition ID="GoalReached">
       <input_port name="goal" type="std::string">the goal to compare the live view with: a goal image file (PNG or .npz), bank:SHAPE[:KEYFRAME] (that view of the bank's demos of the shape; default keyframe: the last), or a blackboard entry; empty: the episode's goal</input_port>
       <output_port name="score" type="double">the best similarity of the live view to the goal</output_port>
-      <input_port name="similarity" type="std::string" default="keypoints">keypoints (evidence that the goal's objects are seen, wherever they lie), fs or vinn</input_port>
-      <input_port name="threshold" type="double" default="0.14">score in [0, 1] at which the goal counts as reached (the default is measured for keypoints)</input_port>
+      <input_port name="similarity" type="std::string" default="keypoints">keypoints (evidence that the goal's objects are seen, wherever they lie), objects (the goal's object standing on the table, from depth: plain shapes too), fs or vinn</input_port>
+      <input_port name="threshold" type="double" default="0.14">score in [0, 1] at which the goal counts as reached (the default is measured for keypoints; objects: 0.28)</input_port>
     </Condition>
     <Action ID="Gripper">
       <input_port name="action" type="std::string" default="open">open or close</input_port>
