@@ -198,7 +198,7 @@ def test_a_groot2_saved_tree_runs_an_episode_to_success(name, tmp_path):
     multi = name in MULTI_OBJECT
     scene = {"objects": ("trapeze", "oval"), "target_object": "all"} if multi else {}
     # The Groot2 path is under test, not the success rate (bench/tree_episodes.py measures that): a scene each tree
-    # succeeds on (pick_and_place_two places 7-8 of 10, see docs/results/tree_episodes_pick_and_place_two.json).
+    # succeeds on (pick_and_place_two does not place both shapes on every scene: docs/REALISM.md).
     seed = 2 if name == "pick_and_place_two" else 1
     r = run_episode(EpisodeConfig(path, bank=bank_for_tests(task, "iiwa", 3, every_shape=multi), seed=seed,
                                   scene=scene))
