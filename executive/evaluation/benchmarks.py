@@ -112,7 +112,7 @@ def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) 
             t["physics"].append(t5 - t_moving)
             t["compute"].append((t2 - t1) + (t4 - t2))
             # Near: plain flow sufficed. Far: the flow needed a coarse prior (first steps from a far start).
-            far = a.prior.split("+")[0] in ("object", "scene")
+            far = a.prior.split("+")[0] != "none"
             t["compute_far" if far else "compute_near"].append((t2 - t1) + (t4 - t2))
             if a.loss < tcfg.threshold:
                 break
@@ -289,8 +289,9 @@ def bench_realism(robot: str = "iiwa", trials: int = 10, seed: int = 0, base: st
 
     Every level runs the same keyframe scene and the same random starts (same seed), so levels differ only in the
     factor. Lighting and camera offset change between recording the keyframe and servoing, as between a demo and
-    an episode: the light drawn again from the profile, the camera re-mounted. (A mount that stays put is invisible
-    to a servo that returns the camera to where the demo's was; one fixed light is what every episode has.)
+    an episode: the light drawn again from the profile, the camera re-mounted (on top of the base profile's own
+    re-mount between demos and episodes, which `realistic` does not have). (A mount that stays put is invisible to a
+    servo that returns the camera to where the demo's was; one fixed light is what every episode has.)
     """
     from executive.evaluation.servo_check import ServoCheckConfig, servo_check
     from robots.sim.profiles import load_profile

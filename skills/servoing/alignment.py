@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cache, cached_property
 
 import cv2
 import numpy as np
@@ -24,12 +25,15 @@ from scipy.spatial.transform import Rotation
 
 from robots.errors import CompservoError
 from robots.protocol import Observation
-from robots.camera import backproject
-from skills.vision.correspondence import Correspondences, correspondences
+from robots.camera import CameraFrame
+from skills.vision.candidate_prior import candidate_prior
+from skills.vision.candidates import demo_object, object_coverage, objects_in_view
+from skills.vision.correspondence import correspondences, planar_correspondences
+from skills.vision.depth_masks import TableObjects
 from skills.vision.flow import FlowBackend
-from skills.vision.global_motion import SceneMotion, object_similarity
+from skills.vision.global_motion import SceneMotion, compose_flow, object_similarity
 from skills.vision.masks import mask_window
-from skills.vision.photometric import match_exposure, photometric_residuals, sample_bilinear
+from skills.vision.photometric import median_match_error
 from skills.vision.rigid import RigidFit, ransac_rigid, ransac_yaw
 
 ALIGNMENT_MODES = ("yaw", "6dof")
@@ -56,6 +60,8 @@ class AlignmentConfig:
     # The object prior searches the demo object's yaw within ±30°; when nothing matches, a last resort searches
     # any yaw (~0.1 s). False keeps the ±30° search only, like a servo without it (the e1 ablation).
     any_yaw_prior: bool = True
+    # The demo object's best depth candidate in the live view as the first prior (skills/vision/candidate_prior.py).
+    candidate_prior: bool = True
     # The matches must look like the demo object. A flow that found no object (the robot fed forward to where the
     # demo's shape lay; the live shape lies elsewhere) still fits consistently: table texture under the old
     # outline, explained as a move of the object's height. Median grey-level differences of the inlier matches
@@ -79,6 +85,25 @@ class AlignmentConfig:
     max_points: int = 4000
     seed: int = 0
     lever_arm: float = 0.05              # metres per radian in the loss
+    # The object gate: plain shapes on a plain table give the flow only outlines, and a fit can converge on a patch
+    # of table. The demo mask moved into the live image by the fit (a 2-D similarity through its inlier pixel pairs)
+    # must lie on something standing on the live table (skills/vision/candidates.py): `min_object_coverage` of its
+    # pixels with depth. On 80 plain and harsh views (docs/results/candidates.json) a perfect fit's mask covered
+    # 0.99-1.00 and one moved onto bare table 0.00; a converged DIS fit in the realistic world (tests) over 0.9.
+    # Silent where either mask has depth at fewer than `object_gate_min_depth` of its pixels (half, as the depth
+    # prior of tracking.py asks: nearer than the camera's minimum range), where the demo mask is not seen standing
+    # in its own view (a 4 mm surface filling the view is taken for the table), or where the live table plane lies
+    # over `max_table_shift` from where the camera's motion puts the demo's (a 65 mm lid filling a close view;
+    # re-mount and depth-scale errors move it a few mm).
+    object_gate: bool = True
+    min_object_coverage: float = 0.5
+    object_gate_min_depth: float = 0.5
+    max_table_shift: float = 0.01        # metres
+    # Only objects standing clear of the table are judged: where a thin one (pick and place's 4 mm surface) fills
+    # most of the live view, the plane fit takes it for the table, within `max_table_shift` of where the table
+    # should be, and nothing would stand under the mask. Above this height a plane fitted to an object's top lies
+    # farther than `max_table_shift` from the table's and the gate is silent; the shapes stand 30 mm, the lid 65.
+    object_gate_min_height: float = 0.015  # metres
 
     def __post_init__(self):
         if self.mode not in ALIGNMENT_MODES:
@@ -87,6 +112,8 @@ class AlignmentConfig:
             raise CompservoError(f"unknown prealign mode '{self.prealign}'; choose one of: {', '.join(PREALIGN_MODES)}")
         if not self.ransac_threshold > 0 or not self.lever_arm >= 0:
             raise CompservoError("ransac_threshold must be > 0 and lever_arm >= 0")
+        if not (0 <= self.min_object_coverage <= 1 and 0 <= self.object_gate_min_depth <= 1):
+            raise CompservoError("min_object_coverage and object_gate_min_depth are fractions in [0, 1]")
 
 
 @dataclass
@@ -99,8 +126,21 @@ class DemoView:
     T_world_tcp: np.ndarray      # the demo's TCP pose there (only its orientation is used, for gravity)
     T_tcp_cam: np.ndarray
     # Depth of the masked surface (metres) when the keyframe's own depth is missing or sparse: used where neither
-    # view has depth at the mask (closer than the camera's minimum range), see `_planar_correspondences`.
+    # view has depth at the mask (closer than the camera's minimum range), see `correspondence.planar_correspondences`.
     depth_prior: float | None = None
+
+    @cached_property
+    def table_objects(self) -> TableObjects | None:
+        """What depth shows standing on the table in this view (None without enough depth), found once."""
+        return objects_in_view(CameraFrame(self.rgb, self.depth, self.K))
+
+    @cached_property
+    def object_height(self) -> float | None:
+        """How far the masked object stands above the table (metres; None without the depth to say)."""
+        objects = self.table_objects
+        f = None if objects is None else demo_object(CameraFrame(self.rgb, self.depth, self.K), self.mask,
+                                                     objects=objects)
+        return None if f is None else f.height_m
 
 
 @dataclass
@@ -118,6 +158,7 @@ class Alignment:
     prior: str = "none"              # the flow's motion prior: none, object or scene, "+refine" for a second look
     pixel_pairs: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  # inlier (demo, live) px
     photometric: float = float("nan")  # median grey-level difference of the inlier matches
+    object_coverage: float | None = None  # share of the aligned demo mask on an object (None: the gate did not judge)
 
 
 def tcp_motion_loss(T_delta: np.ndarray, lever_arm: float) -> tuple[float, float, float]:
@@ -158,13 +199,17 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         return _failed("demo mask is empty", obs, 0)
     mask = servo_mask(view.mask, config.mask_erosion_px, config.min_mask_pixels)
     attempts: list[Alignment] = []
+    live_objects = cache(lambda: objects_in_view(CameraFrame(obs.rgb, obs.depth, obs.intrinsics)))
+
+    def attempt(prior: np.ndarray | None, name: str) -> Alignment:
+        return _object_gate(_align_once(view, mask, obs, flow, config, prior, name), view, obs, config, live_objects)
 
     def trusted() -> bool:
         a = attempts[-1] if attempts else None
         return a is not None and a.success and a.fit.inlier_ratio >= config.trusted_inlier_ratio
 
     if config.prealign != "always":
-        attempts.append(_align_once(view, mask, obs, flow, config, None, "none"))
+        attempts.append(attempt(None, "none"))
     prior_time = 0.0
     if config.prealign != "never" and not trusted():
         g0, g1 = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
@@ -172,19 +217,29 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         # yaw range, few demos): the search over any yaw (~0.1 s) comes before the scene's motion, because the
         # scene prior aligns the table and the sorter, and the flow then fits the table texture where the shape
         # lay in the demo (consistently, so the fit is trusted, and the grasp misses).
-        priors = [("object", lambda: object_similarity(g0, view.mask, g1))]
+        # Depth's candidates first: cheap (a few ms) and blind to texture, where the appearance priors see nothing
+        # on a plain shape on a plain table.
+        priors = [("candidate", lambda: _candidate_prior(view, obs, live_objects))] if config.candidate_prior else []
+        priors.append(("object", lambda: object_similarity(g0, view.mask, g1)))
         if config.any_yaw_prior:
             priors.append(("object-any-yaw", lambda: object_similarity(g0, view.mask, g1, max_angle_deg=180.0,
                                                                       scales=ANY_YAW_SCALES)))
         priors.append(("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1)))
+        outline = None
         for name, estimate in priors:
             t = time.perf_counter()
             S = estimate()
             prior_time += time.perf_counter() - t
             if S is not None:
-                attempts.append(_align_once(view, mask, obs, flow, config, S, name))
+                attempts.append(attempt(S, name))
+                outline = S if name == "candidate" else outline
                 if trusted():
                     break
+        # A plain object gives DIS nothing to follow inside its outline: when no flow gave a fit, the outlines'
+        # own fit stands in for the flow. Last, as its matches agree by construction (inlier ratio ~1), whether
+        # the outline was laid on right or not (a trapeze turned half round overlaps it almost as well).
+        if outline is not None and not any(a.success for a in attempts):
+            attempts.append(attempt(outline, "outline"))
     if not attempts:
         return _failed("no coarse motion prior could be found for the flow", obs, 0)
     good = [a for a in attempts if a.success]
@@ -193,15 +248,21 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         S, _ = cv2.estimateAffinePartial2D(out.pixel_pairs[0].astype(np.float32),
                                            out.pixel_pairs[1].astype(np.float32), method=cv2.LMEDS)
         if S is not None:
-            refined = _align_once(view, mask, obs, flow, config, S, f"{out.prior}+refine")
+            refined = attempt(S, f"{out.prior}+refine")
             attempts.append(refined)
             if refined.success and refined.fit.inlier_ratio >= out.fit.inlier_ratio - 0.05:
                 out = refined
-    out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in ("flow", "fit")}
+    out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in ("flow", "fit", "gate")}
     out.timings["prior"] = prior_time
     if len(attempts) > 1 and not out.success:
         out.reason = "; ".join(f"{a.prior} prior: {a.reason}" for a in attempts)
     return out
+
+
+def _candidate_prior(view: DemoView, obs: Observation, live_objects) -> np.ndarray | None:
+    found = candidate_prior(CameraFrame(view.rgb, view.depth, view.K), view.mask, view.table_objects,
+                            CameraFrame(obs.rgb, obs.depth, obs.intrinsics), live_objects())
+    return None if found is None else found.S
 
 
 def _cropped_flow(demo_rgb: np.ndarray, live_rgb: np.ndarray, mask: np.ndarray, flow: FlowBackend,
@@ -220,7 +281,9 @@ def _cropped_flow(demo_rgb: np.ndarray, live_rgb: np.ndarray, mask: np.ndarray, 
 def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBackend, config: AlignmentConfig,
                 prior: np.ndarray | None, prior_name: str) -> Alignment:
     t0 = time.perf_counter()
-    if prior is None and config.flow_crop_margin > 0:
+    if prior_name == "outline":                      # the prior's motion itself, no flow
+        uv = compose_flow(prior, np.zeros(view.mask.shape + (2,), np.float32))
+    elif prior is None and config.flow_crop_margin > 0:
         uv = _cropped_flow(view.rgb, obs.rgb, view.mask, flow, config.flow_crop_margin)
     else:
         uv = flow.flow(view.rgb, obs.rgb, prior=prior)
@@ -229,7 +292,8 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
                            max_points=config.max_points, rng=config.seed)
     timings = {"flow": t1 - t0}
     if len(corr) < config.min_points:
-        planar = _planar_correspondences(view, mask, obs, uv, config)
+        planar = planar_correspondences(view.depth, mask, view.K, uv, obs.intrinsics, view.depth_prior,
+                                        config.min_points, config.max_points, config.seed)
         if planar is not None:
             corr, prior_name = planar, f"{prior_name}+planar"
     if len(corr) < config.min_points:
@@ -263,7 +327,7 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
                     prior_name)
     inl = fit.inliers
     out.pixel_pairs = (corr.demo_pixels[inl], corr.live_pixels[inl])
-    out.photometric = _photometric_error(view.rgb, obs.rgb, *out.pixel_pairs)
+    out.photometric = median_match_error(view.rgb, obs.rgb, *out.pixel_pairs)
     # Object priors matched the demo object's appearance already (NCC); the gate is for the flows that did not:
     # the plain attempt and the scene prior.
     if not prior_name.startswith("object") and out.photometric > config.max_photometric_error:
@@ -273,66 +337,35 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
     return out
 
 
-def _planar_correspondences(view: DemoView, mask: np.ndarray, obs: Observation, uv: np.ndarray,
-                            config: AlignmentConfig) -> Correspondences | None:
-    """Correspondences without measured depth: the masked surface taken as a plane facing the camera.
-
-    Below an active-stereo camera's minimum range (a close-up before a grasp or at an insertion) neither view has
-    depth at the mask. The flow still gives the image motion; a 2-D similarity fitted to it (RANSAC) gives the
-    scale change, so the demo side is lifted at the keyframe's depth prior z (its own masked median when it has
-    depth: the live view may be the one too close) and the live side at z / scale. The
-    4-DoF servo then moves as image-based visual servoing with an estimated depth does: the estimate only scales
-    the steps, and where the flow is zero the views match whatever z was. None when the flow cannot support it.
-    """
-    z_prior = view.depth_prior
-    if z_prior is None:
-        z = view.depth[mask]
-        z = z[np.isfinite(z) & (z > 0)]
-        if z.size < config.min_points:
-            return None
-        z_prior = float(np.median(z))
-    v, u = np.nonzero(mask)
-    f = uv[v, u]
-    ok = np.all(np.isfinite(f), axis=1)
-    h, w = mask.shape
-    lu, lv = u + f[:, 0], v + f[:, 1]
-    ok &= (lu >= 0) & (lu <= w - 1) & (lv >= 0) & (lv <= h - 1)
-    if np.count_nonzero(ok) < config.min_points:
-        return None
-    demo_px = np.stack([u[ok], v[ok]], axis=1).astype(np.float64)
-    live_px = np.stack([lu[ok], lv[ok]], axis=1).astype(np.float64)
-    S, inliers = cv2.estimateAffinePartial2D(demo_px.astype(np.float32), live_px.astype(np.float32),
-                                             method=cv2.RANSAC, ransacReprojThreshold=1.0)
-    if S is None:
-        return None
-    scale = float(np.hypot(S[0, 0], S[1, 0]))
-    if not 0.5 < scale < 2.0:
-        return None
-    keep = inliers.ravel().astype(bool)
-    if np.count_nonzero(keep) > config.max_points:
-        rng = np.random.default_rng(config.seed)
-        keep[np.flatnonzero(keep)[np.sort(rng.choice(np.count_nonzero(keep), np.count_nonzero(keep)
-                                                      - config.max_points, replace=False))]] = False
-    demo_px, live_px = demo_px[keep], live_px[keep]
-    z_demo = np.full(len(demo_px), z_prior)
-    return Correspondences(backproject(demo_px[:, 0], demo_px[:, 1], z_demo, view.K),
-                           backproject(live_px[:, 0], live_px[:, 1], z_demo / scale, obs.intrinsics),
-                           demo_px, live_px, counts={"planar": int(len(demo_px))})
-
-
-def _photometric_error(demo_rgb: np.ndarray, live_rgb: np.ndarray, demo_px: np.ndarray, live_px: np.ndarray) -> float:
-    """Median grey-level difference between matched pixels: do the flow's matches look like the demo object?
-
-    The demo's grey levels are first brought to the live view's exposure (gain and offset): a demo taken under
-    another light or exposure still looks like the object it is. The median over inliers is the statistic
-    `max_photometric_error` was measured with (see AlignmentConfig).
-    """
-    if len(demo_px) == 0:
-        return float("inf")
-    demo_grey, live_grey = (cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) for img in (demo_rgb, live_rgb))
-    demo_values = sample_bilinear(demo_grey, demo_px)
-    demo_values = match_exposure(demo_values, sample_bilinear(live_grey, live_px))
-    return float(np.median(photometric_residuals(demo_values, live_grey, live_px)))
+def _object_gate(a: Alignment, view: DemoView, obs: Observation, config: AlignmentConfig,
+                 live_objects) -> Alignment:
+    """The attempt, or a failure when its aligned demo mask lies on no object on the table (AlignmentConfig:
+    object_gate). `live_objects()` gives the live view's table objects, found once per align."""
+    if not (config.object_gate and a.success and a.pixel_pairs is not None and len(a.pixel_pairs[0]) >= 3):
+        return a
+    t0 = time.perf_counter()
+    demo = view.table_objects
+    seen = demo is not None and (object_coverage(view.mask, demo, view.depth, config.object_gate_min_depth)
+                                 or 0.0) >= config.min_object_coverage
+    seen = seen and (view.object_height or 0.0) >= config.object_gate_min_height
+    live = live_objects() if seen else None
+    # A plane's offset is the camera's height above it: over one level table it changes as the camera's height.
+    rise = obs.T_world_cam[2, 3] - (view.T_world_tcp @ view.T_tcp_cam)[2, 3]
+    if live is not None and abs(live.plane.offset - demo.plane.offset - rise) <= config.max_table_shift:
+        S, _ = cv2.estimateAffinePartial2D(a.pixel_pairs[0].astype(np.float32), a.pixel_pairs[1].astype(np.float32),
+                                           method=cv2.LMEDS)
+        if S is not None:
+            h, w = view.mask.shape
+            aligned = cv2.warpAffine(view.mask.astype(np.uint8), S, (w, h), flags=cv2.INTER_NEAREST).astype(bool)
+            a.object_coverage = object_coverage(aligned, live, obs.depth, config.object_gate_min_depth)
+    a.timings["gate"] = time.perf_counter() - t0
+    if a.object_coverage is None or a.object_coverage >= config.min_object_coverage:
+        return a
+    out = _failed(f"no object under the aligned demo mask: {a.object_coverage:.0%} of it stands above the table "
+                  f"(< {config.min_object_coverage:.0%}); the fit settled on a patch of table", obs, a.n_points,
+                  a.fit, a.timings)
+    out.prior, out.object_coverage, out.photometric = a.prior, a.object_coverage, a.photometric
+    return out
 
 
 def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,
