@@ -6,8 +6,8 @@ still on the table from one that is done (sorted, or placed on the surface), fro
                                  [--realism realistic|plain|harsh]
 
 Each scene is a scene of the task in the world of --realism (default realistic), with the trapeze and the oval on
-the table and the robot at home. In every scene one of the two (alternating) is made done, as a done shape ends: put into its hole in the sorter,
-or on its spot of the surface (simulator truth sets up the scene; the condition never reads it). GoalReached(goal=
+the table and the robot at home. In every scene one of the two (alternating) is made done, as a done shape ends:
+put into its hole in the sorter, or on its spot of the surface (simulator truth sets up the scene; the condition never reads it). GoalReached(goal=
 bank:SHAPE:start) is asked for both shapes: it should fail for the done one and succeed for the one still on the
 table. The goals are the task's default multi-object bank's demos ($COMPSERVO_HOME, recorded on first use under the
 profile). Writes docs/results/goal_reached.json (shape sort, realistic, keypoints), with _pick_and_place, _PROFILE
@@ -43,7 +43,8 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=7200)
     ap.add_argument("--robot", default="iiwa")
     ap.add_argument("--threshold", type=float, default=GOAL_REACHED_THRESHOLD)
-    ap.add_argument("--similarity", default="keypoints", help="GoalReached's measure: keypoints (default), objects, fs, vinn")
+    ap.add_argument("--similarity", default="keypoints",
+                    help="GoalReached's measure: keypoints (default), objects, fs, vinn")
     ap.add_argument("--realism", default="realistic", help="the world's profile (default realistic)")
     ap.add_argument("--out", default=None,
                     help="default: docs/results/goal_reached[_pick_and_place][_PROFILE][_SIMILARITY].json")
