@@ -119,6 +119,8 @@ def test_the_verb_runs(verb, bank, tmp_path, make_demo, capsys, monkeypatch):
         return
     payload = json.loads(out.strip().splitlines()[-1])
     assert keys <= set(payload), sorted(keys - set(payload))
+    if verb == "bench episode":     # every episode renders, steps, plans, servos and fits: none of these is 0 %
+        assert all(payload["shares"][k] > 0 for k in ("render", "physics", "flow", "fit", "planning")), payload
 
 
 def test_a_closed_stdout_ends_quietly():

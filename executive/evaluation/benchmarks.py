@@ -130,8 +130,9 @@ def bench_episode(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", prog
 
     Wall times come from plain runs; the shares from the same episodes run again under cProfile (which slows
     Python code a little more than the C++ renderer and physics, so the shares lean slightly towards Python).
-    Render = TinyRenderer calls, physics = stepSimulation, flow = DIS inside frame alignment, prior = the coarse
-    object/scene motion priors, fit = RANSAC, planning = graph queries (their FS flow included).
+    Render = TinyRenderer calls, physics = stepSimulation, flow = DIS (or RAFT) inside frame alignment, prior = the
+    coarse motion priors (depth candidates, the object's template match, the scene's ORB match), fit = RANSAC,
+    planning = graph queries (their FS flow included).
     """
     import cProfile
     import pstats
@@ -242,33 +243,49 @@ def bench_watch(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", progre
             "same_episodes": all(same), "machine": machine(), **provenance()}
 
 
+def _code(fn) -> tuple[str, str]:
+    """cProfile's (file, name) of a Python function. Buckets name the functions themselves, not their files' names,
+    so that a moved or renamed function fails here at import instead of leaving its bucket silently at 0 %."""
+    code = fn.__code__
+    return code.co_filename, code.co_name
+
+
 def _episode_buckets(stats) -> dict[str, float]:
     """Seconds per bucket from a profile of one episode (see bench_episode)."""
-    def cum(pred, caller=None) -> float:
+    import py_trees
+
+    from executive.nodes.actions import make_plan
+    from robots.sim.realism import Realism
+    from robots.sim.scenes import TaskEnv
+    from skills.servoing.alignment import align
+    from skills.vision.candidate_prior import candidate_prior
+    from skills.vision.flow import DISFlow, RAFTFlow
+    from skills.vision.global_motion import SceneMotion, object_similarity
+    from skills.vision.rigid import ransac_rigid, ransac_yaw
+
+    def cum(fns=(), builtin: str | None = None, called_from=None) -> float:
+        want = {_code(f) for f in fns}
         total = 0.0
         for (file, _, func), (_, _, _, ct, callers) in stats.stats.items():
-            if not pred(file, func):
+            if not ((file, func) in want or (builtin is not None and builtin in func)):
                 continue
-            if caller is None:
+            if called_from is None:
                 total += ct
             else:
-                total += sum(c[3] for (cf, _, cfn), c in callers.items() if caller(cf, cfn))
+                total += sum(c[3] for (cf, _, _), c in callers.items() if cf == called_from)
         return total
-    in_alignment = lambda f, fn: f.endswith("alignment.py")  # noqa: E731
+    in_alignment = _code(align)[0]
     out = {
-        "render": cum(lambda f, fn: "getCameraImage" in fn),
-        "physics": cum(lambda f, fn: "stepSimulation" in fn),
-        "flow": cum(lambda f, fn: f.endswith("flow.py") and fn == "flow", caller=in_alignment),
-        "prior": cum(lambda f, fn: f.endswith("global_motion.py") and fn in ("object_similarity", "estimate"),
-                     caller=in_alignment),
-        "fit": cum(lambda f, fn: f.endswith("rigid.py") and fn in ("ransac_rigid", "ransac_yaw"),
-                   caller=in_alignment),
-        "planning": cum(lambda f, fn: f.endswith("behaviours.py") and fn == "make_plan"),
+        "render": cum(builtin="getCameraImage"),
+        "physics": cum(builtin="stepSimulation"),
+        "flow": cum([DISFlow.flow, RAFTFlow.flow], called_from=in_alignment),
+        "prior": cum([candidate_prior, object_similarity, SceneMotion.estimate], called_from=in_alignment),
+        "fit": cum([ransac_rigid, ransac_yaw], called_from=in_alignment),
+        "planning": cum([make_plan]),
         # The realism layer: sensor models on every frame, and the scene's draws and distractors at reset.
-        "realism": cum(lambda f, fn: f.endswith("realism.py") and fn in ("measure", "__init__"))
-        + cum(lambda f, fn: f.endswith("scenes.py") and fn == "_place_distractors"),
+        "realism": cum([Realism.measure, Realism.__init__, TaskEnv._place_distractors]),
     }
-    out["_total"] = cum(lambda f, fn: f.endswith("trees.py") and fn == "tick" and "py_trees" in f)
+    out["_total"] = cum([py_trees.trees.BehaviourTree.tick])
     return out
 
 

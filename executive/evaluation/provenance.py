@@ -25,6 +25,22 @@ def provenance() -> dict:
     return {"commit": commit, "dirty": dirty}
 
 
+# What does not make results: the docs (results included), the tests, CI, and the report that only reads result files.
+NOT_RESULT_CODE = ("docs", "tests", ".ci", "README.md", ".gitignore", "executive/evaluation/report.py",
+                   "executive/evaluation/results.py", "executive/evaluation/figures.py")
+
+
+def code_changes(a: str, b: str, repo: Path = REPO) -> list[str] | None:
+    """The files that make results and differ between commits `a` and `b` ([] for the same code), or None where git
+    cannot tell (a commit it does not have, no git)."""
+    try:
+        out = subprocess.run(["git", "diff", "--name-only", a, b, "--", ".", *(f":!{p}" for p in NOT_RESULT_CODE)],
+                             cwd=repo, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return out.split()
+
+
 def machine() -> dict:
     """The CPU, core count, Python and platform a figure was measured on."""
     model = platform.processor() or platform.machine()

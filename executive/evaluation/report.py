@@ -3,8 +3,8 @@
 Every rate is shown with its Wilson 95 % interval. A comparison "A > B" is *held* where A's interval lies wholly
 above B's, *not held* where it lies wholly below, and a *tie* where they overlap; a claim made of several such
 comparisons is held only when each one is, and not held when any one is reversed. The paper's claims and our goals
-get one row per world. The report refuses result files from different commits (or from a dirty tree) unless told
-to mix them: a table must describe one version of the code.
+get one row per world. The report refuses result files from a dirty tree, or from commits whose code differs (not
+only their docs and tests), unless told to mix them: a table must describe one version of the code.
 """
 from __future__ import annotations
 
@@ -155,9 +155,9 @@ def _ratio(ci: list[float]) -> str:
 
 
 # --- tables -----------------------------------------------------------------------------------------------------------
-def results_tables(results: dict, commit: str) -> str:
+def results_tables(results: dict, source: str) -> str:
     out = ["# Results: our numbers beside the paper's", "",
-           f"Simulation. Every file under docs/results/ this page reads comes from commit {commit}. Every arm of "
+           f"Simulation. Every file under docs/results/ this page reads comes from {source}. Every arm of "
            "a preset ran on the same banks (expert seeds 20000+), the same episode seeds (31000+) and in the same "
            "world; both seed ranges are disjoint from every seed used while developing (0–9999). A rate is "
            "`% [95 % Wilson interval]`; \"A > B\" is *held* only where the intervals do not overlap, a *tie* where "
@@ -331,11 +331,11 @@ def write_results_md(path: Path | None = None, results_dir: Path = RESULTS_DIR, 
     results = load_results(results_dir)
     if not results:
         raise CompservoError(f"no preset results in {results_dir}; run `python bench/paper.py` first")
-    commit = check_provenance(results, allow_mixed)
+    source = check_provenance(results, allow_mixed)
     write_figures(results, results_dir)
     path = path or results_dir.parent / "RESULTS.md"
     notes = ""
     if path.exists() and NOTES_MARKER in path.read_text():
         notes = path.read_text().split(NOTES_MARKER, 1)[1]
-    write_text_atomic(path, results_tables(results, commit) + "\n" + NOTES_MARKER + notes)
+    write_text_atomic(path, results_tables(results, source) + "\n" + NOTES_MARKER + notes)
     return path

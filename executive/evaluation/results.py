@@ -6,7 +6,7 @@ import json
 import re
 from pathlib import Path
 
-from executive.evaluation.provenance import RESULTS_DIR
+from executive.evaluation.provenance import REPO, RESULTS_DIR, code_changes
 from robots.errors import CompservoError
 
 
@@ -34,21 +34,34 @@ def load_results(results_dir: Path = RESULTS_DIR) -> dict[tuple[str, str], dict]
     return out
 
 
-def check_provenance(results: dict[tuple[str, str], dict], allow_mixed: bool = False) -> str:
-    """The one commit all result files come from; CompservoError naming the files when they differ or are dirty."""
+def check_provenance(results: dict[tuple[str, str], dict], allow_mixed: bool = False,
+                     repo: Path = REPO) -> str:
+    """Where the result files come from, as the phrase RESULTS.md prints ("commit X", or commits whose code is the
+    same). CompservoError naming the files when they come from a dirty tree, or from commits whose code differs
+    (anything but docs, tests and the report itself: executive/evaluation/provenance.py, NOT_RESULT_CODE)."""
     commits: dict[str, list[str]] = {}
     for r in results.values():
         commits.setdefault(r.get("commit", "unknown"), []).append(r["file"])
     dirty = [r["file"] for r in results.values() if r.get("dirty", True)]
+    if dirty and not allow_mixed:
+        raise CompservoError(f"{', '.join(dirty)} came from a tree with uncommitted changes; rerun from a "
+                             f"clean checkout, or pass --allow-mixed-commits")
+    names = list(commits)
+    if len(names) == 1:
+        return f"commit {names[0][:10]}"
+    diffs = [code_changes(names[0], c, repo) for c in names[1:]]
+    which = "; ".join(f"{c[:10]}: {', '.join(files)}" for c, files in commits.items())
+    if all(d == [] for d in diffs):
+        return (f"commits {', '.join(c[:10] for c in names)}, whose code is the same (they differ only in docs, "
+                f"tests and this report)")
+    changed = sorted({f for d in diffs if d for f in d})
+    what = (f"their code differs in {', '.join(changed[:8])}{' and more' if len(changed) > 8 else ''}" if changed
+            and all(d is not None for d in diffs) else "git cannot compare their code")
     if not allow_mixed:
-        if len(commits) > 1:
-            which = "; ".join(f"{c[:10]}: {', '.join(files)}" for c, files in commits.items())
-            raise CompservoError(f"the result files come from {len(commits)} commits ({which}); rerun the older "
-                                 f"presets, or pass --allow-mixed-commits to build the tables anyway")
-        if dirty:
-            raise CompservoError(f"{', '.join(dirty)} came from a tree with uncommitted changes; rerun from a "
-                                 f"clean checkout, or pass --allow-mixed-commits")
-    return ", ".join(c[:10] for c in commits)
+        raise CompservoError(f"the result files come from {len(commits)} commits ({which}) and {what}; rerun the "
+                             f"older presets, or pass --allow-mixed-commits to build the tables anyway")
+    per_commit = ", ".join(f"{c[:10]} ({' '.join(files)})" for c, files in commits.items())
+    return f"commits {per_commit}; {what}"
 
 
 def sorted_worlds(results: dict, preset: str) -> list[str]:

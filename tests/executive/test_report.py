@@ -94,3 +94,43 @@ def test_result_files_of_different_or_dirty_commits_are_refused(results_dir):
     _write(results_dir, "e2_realistic", data | {"dirty": True})
     with pytest.raises(CompservoError, match="e2_realistic.json came from a tree with uncommitted changes"):
         check_provenance(load_results(results_dir))
+
+
+def _git(repo, *args) -> str:
+    import subprocess
+    return subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=repo, check=True,
+                          capture_output=True, text=True).stdout.strip()
+
+
+def test_result_files_of_commits_with_the_same_code_go_together(results_dir, tmp_path):
+    """Commits that differ only in docs and tests made the same results; a change to the code that runs is refused
+    (and named), unless mixing is asked for."""
+    repo = tmp_path / "repo"
+    (repo / "skills").mkdir(parents=True)
+    (repo / "docs").mkdir()
+    _git(repo, "init", "-q")
+    (repo / "skills" / "servo.py").write_text("GAIN = 1\n")
+    _git(repo, "add", "-A")
+    _git(repo, "commit", "-qm", "a")
+    first = _git(repo, "rev-parse", "HEAD")
+    (repo / "docs" / "NOTES.md").write_text("a figure\n")
+    _git(repo, "add", "-A")
+    _git(repo, "commit", "-qm", "docs only")
+    docs_only = _git(repo, "rev-parse", "HEAD")
+    (repo / "skills" / "servo.py").write_text("GAIN = 2\n")
+    _git(repo, "commit", "-qam", "behaviour")
+    changed = _git(repo, "rev-parse", "HEAD")
+
+    def with_commits(e2_commit):
+        results = load_results(results_dir)
+        for r in results.values():
+            r["commit"] = first
+        results[("e2", "realistic")]["commit"] = e2_commit
+        return results
+
+    same = check_provenance(with_commits(docs_only), repo=repo)
+    assert f"commits {first[:10]}, {docs_only[:10]}, whose code is the same" in same
+    with pytest.raises(CompservoError, match=r"come from 2 commits .*their code differs in skills/servo\.py"):
+        check_provenance(with_commits(changed), repo=repo)
+    mixed = check_provenance(with_commits(changed), allow_mixed=True, repo=repo)
+    assert f"{changed[:10]} (e2_realistic.json)" in mixed and "skills/servo.py" in mixed
