@@ -18,7 +18,7 @@ from robots.errors import CompservoError
 from robots.protocol import Robot
 from skills.goals import Goal, load_goal, resolve_goal
 from skills.memory import Bank, Demonstration
-from skills.memory.bank import CACHE_FILE, ENCODER_FILE
+from skills.memory.bank import CACHE_FILE, ENCODER_FILE, FEATURE_CACHE_FILE
 from skills.memory.parts import skill_sequence
 from skills.planning import DemoGraph
 from skills.servoing.alignment import AlignmentConfig
@@ -119,6 +119,8 @@ class GraphCache:
         if key not in self.similarities:
             if name == "vinn":
                 kwargs = {"encoder": str(self.bank_dir / ENCODER_FILE), **kwargs}
+            if name == "fs":
+                kwargs = {"features": str(self.bank_dir / FEATURE_CACHE_FILE), **kwargs}
             self.similarities[key] = make_similarity(name, **kwargs)
         return self.similarities[key]
 

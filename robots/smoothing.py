@@ -112,9 +112,11 @@ def plan_cartesian_line(start: JointState, T_start: np.ndarray, T_goal: np.ndarr
         u_lim = Limits(np.array([v]), np.array([4.0 * v]), np.array([40.0 * v]))
         u = np.clip(_ruckig_samples(JointState.at_rest([0.0]), np.array([1.0]), u_lim, dt).q[:, 0], 0.0, 1.0)
         qs, q = [], start.q
-        for ui in u:
+        # One slerp call for every tick: the same rotations as one call per tick, at a fraction of the cost.
+        rotations = slerp(u).as_matrix()
+        for ui, R in zip(u, rotations):
             T = np.eye(4)
-            T[:3, :3] = slerp([ui]).as_matrix()[0]
+            T[:3, :3] = R
             T[:3, 3] = (1 - ui) * T_start[:3, 3] + ui * T_goal[:3, 3]
             res = ik(T, q)
             if not res.success:

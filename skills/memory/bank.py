@@ -25,6 +25,7 @@ __all__ = ["Bank", "read_demo", "write_demo", "validate_demo_file"]
 
 INFO_FILE = "bank.json"
 CACHE_FILE = "graph_cache.h5"         # the demonstration graph's edge weights (skills/planning/cache.py)
+FEATURE_CACHE_FILE = "feature_cache.h5"  # FS's prior features of the demo frames (skills/planning/cache.py)
 ENCODER_FILE = "encoder.pt"           # the VINN similarity's encoder, trained on the bank (skills/vision/similarity)
 ENCODER_META_FILE = "encoder.json"    # its architecture and training record
 _DEMO_FILE = re.compile(r"^demo_(\d{4,})\.h5$")

@@ -93,3 +93,59 @@ class EdgeCache:
         except OSError as e:
             raise CompservoError(f"could not write the edge cache {self.path}: {e}") from None
         self._dirty = False
+
+
+class FeatureCache:
+    """Keypoint features of demo frames (pixel positions and descriptors) in an HDF5 file beside the bank.
+
+    Every plan of every run describes the same part starts again (FS's object prior: masked SIFT, ~10 ms a frame);
+    this keeps them. Keys are the caller's: the describing method's key, `code_digest()` and the frame's content
+    hash, so that, as with edges, any change to the inputs or the code is a miss. Writes are atomic.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self._items: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}
+        self._dirty = False
+        if self.path.exists():
+            try:
+                with h5py.File(self.path, "r") as f:
+                    keys = [k.decode() if isinstance(k, bytes) else k for k in f["keys"][()]]
+                    ends = np.cumsum(f["counts"][()])
+                    pts, desc, has = f["points"][()], f["descriptors"][()], f["has_descriptors"][()]
+                for key, end, n, h in zip(keys, ends, np.diff(ends, prepend=0), has):
+                    self._items[key] = (pts[end - n:end], desc[end - n:end] if h else None)
+            except (OSError, KeyError, ValueError):
+                self._items = {}          # a damaged cache is only lost work
+
+    def get(self, key: str) -> tuple[np.ndarray, np.ndarray | None] | None:
+        return self._items.get(key)
+
+    def put(self, key: str, points: np.ndarray, descriptors: np.ndarray | None) -> None:
+        self._items[key] = (np.asarray(points, dtype=np.float32).reshape(-1, 2), descriptors)
+        self._dirty = True
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def save(self) -> None:
+        if not self._dirty:
+            return
+        keys = list(self._items)
+        pts = [self._items[k][0] for k in keys]
+        desc = [self._items[k][1] if self._items[k][1] is not None else np.zeros((len(p), 128), np.float32)
+                for k, p in zip(keys, pts)]
+
+        def write(tmp: Path) -> None:
+            with h5py.File(tmp, "w") as f:
+                f.create_dataset("keys", data=np.array(keys, dtype=h5py.string_dtype()))
+                f.create_dataset("counts", data=np.array([len(p) for p in pts], dtype=np.int64))
+                f.create_dataset("points", data=np.concatenate(pts) if pts else np.zeros((0, 2), np.float32))
+                f.create_dataset("descriptors", data=np.concatenate(desc).astype(np.float32) if desc
+                                 else np.zeros((0, 128), np.float32))
+                f.create_dataset("has_descriptors", data=np.array([self._items[k][1] is not None for k in keys]))
+        try:
+            write_atomic(self.path, write)
+        except OSError as e:
+            raise CompservoError(f"could not write the feature cache {self.path}: {e}") from None
+        self._dirty = False

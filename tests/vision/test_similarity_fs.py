@@ -7,6 +7,7 @@ from robots.errors import CompservoError
 from robots.sim.tasks import make_env
 from robots.sim.scene_config import yaw_of
 from skills.vision.similarity.fs import FlowSimilarity
+from skills.planning.cache import FeatureCache
 from skills.vision.similarity import make_similarity
 
 
@@ -91,3 +92,30 @@ def test_bad_inputs_are_named(shifted_views):
         fs.score(frames[0], frames[:2], masks[:1])
     with pytest.raises(CompservoError, match="unknown similarity"):
         make_similarity("sift")
+
+
+def test_the_feature_cache_keeps_the_demo_features_and_changes_no_score(shifted_views, tmp_path, monkeypatch):
+    frames, masks = shifted_views
+    path = tmp_path / "features.h5"
+    plain = FlowSimilarity().score(frames[0], frames[1:], masks[1:])
+    first = FlowSimilarity(features=path)
+    assert first.score(frames[0], frames[1:], masks[1:]).tolist() == plain.tolist()
+    assert path.exists()
+    # A second run (a new instance, as every episode builds one) reads them all and describes no demo frame.
+    calls = []
+    second = FlowSimilarity(features=path)
+    describe = second._prior.describe
+    monkeypatch.setattr(second._prior, "describe", lambda *a: calls.append(1) or describe(*a))
+    assert second.score(frames[0], frames[1:], masks[1:]).tolist() == plain.tolist()
+    assert calls == [1]                       # only the live frame's features, never a demo frame's
+    assert len(FeatureCache(path)) == len(frames) - 1
+
+
+def test_a_damaged_feature_cache_is_only_lost_work(shifted_views, tmp_path):
+    frames, masks = shifted_views
+    path = tmp_path / "features.h5"
+    path.write_bytes(b"not an hdf5 file")
+    assert len(FeatureCache(path)) == 0
+    s = FlowSimilarity(features=path).score(frames[0], frames[:2], masks[:2])
+    assert s.tolist() == FlowSimilarity().score(frames[0], frames[:2], masks[:2]).tolist()
+    assert len(FeatureCache(path)) == 2       # rewritten whole

@@ -43,12 +43,14 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
 
 from robots.camera import CameraFrame
 from robots.errors import CompservoError
+from skills.planning.cache import FeatureCache, code_digest
 from skills.vision.flow import DISFlow
 from skills.vision.global_motion import ObjectFeatureMotion
 from skills.vision.masks import mask_window
@@ -83,7 +85,9 @@ class FlowSimilarity:
     name = "fs"
 
     def __init__(self, k: float = 0.5, scale: float = 50.0, preset: str = "fast", prior: bool = True,
-                 magnitude: str = "split"):
+                 magnitude: str = "split", features: str | Path | None = None):
+        """`features`: an HDF5 file that keeps the demo frames' prior features between runs (a bank's: the runner
+        passes $BANK/feature_cache.h5); None describes them again in every run."""
         if magnitude not in MAGNITUDES:
             raise CompservoError(f"fs: unknown flow magnitude '{magnitude}'; choose one of: {', '.join(MAGNITUDES)}")
         self.k, self.scale, self.preset, self.magnitude = float(k), float(scale), preset, magnitude
@@ -91,6 +95,7 @@ class FlowSimilarity:
         self._flow = DISFlow(preset, contrast_sigma=0.0)
         self._prior = ObjectFeatureMotion() if prior else None
         self._memo: dict[str, _DemoSide] = {}
+        self._features = FeatureCache(features) if features is not None and self._prior is not None else None
 
     def key(self) -> str:
         prior = self._prior.key() if self._prior is not None else "none"
@@ -108,7 +113,7 @@ class FlowSimilarity:
             grey = cv2.cvtColor(frame.rgb, cv2.COLOR_RGB2GRAY)
             crop = lambda b: np.ascontiguousarray(grey[b[0]:b[1], b[2]:b[3]])  # noqa: E731
             window, prior_window = mask_window(mask, _CROP_MARGIN), mask_window(mask, _PRIOR_CROP_MARGIN)
-            feats = self._prior.describe(grey, mask) if self._prior is not None else None
+            feats = self._describe(k, grey, mask)
             side = _DemoSide(ys, xs, window, crop(window), prior_window, crop(prior_window),
                              _smooth(frame.rgb)[ys, xs].astype(np.float32), feats)
             if len(self._memo) >= _MEMO_SIZE:
@@ -116,10 +121,28 @@ class FlowSimilarity:
             self._memo[k] = side
         return side
 
+    def _describe(self, content: str, grey: np.ndarray, mask: np.ndarray) -> tuple | None:
+        """The prior's features of a demo frame: from the feature cache when it has them (the same arrays)."""
+        if self._prior is None:
+            return None
+        key = f"{self._prior.key()}|{code_digest()}|{content}"
+        feats = self._features.get(key) if self._features is not None else None
+        if feats is None:
+            feats = self._prior.describe(grey, mask)
+            if self._features is not None:
+                self._features.put(key, *feats)
+        return feats
+
+    def _sides(self, candidates: Sequence[CameraFrame], masks: Sequence[np.ndarray]) -> list[_DemoSide]:
+        sides = [self._demo_side(c, m) for c, m in zip(candidates, masks)]
+        if self._features is not None:
+            self._features.save()           # only writes when a side was new
+        return sides
+
     def priors(self, query: CameraFrame, candidates: Sequence[CameraFrame], masks: Sequence[np.ndarray]) -> list:
         """Per candidate, the similarity S (query ≈ S · demo) that starts its flow, or None (flow from zero)."""
         return self._priors(cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY), _smooth(query.rgb).astype(np.float32),
-                            [self._demo_side(c, m) for c, m in zip(candidates, masks)])
+                            self._sides(candidates, masks))
 
     def _priors(self, query_grey: np.ndarray, query_px: np.ndarray, sides: list[_DemoSide]) -> list:
         if self._prior is None or not sides:
@@ -143,7 +166,7 @@ class FlowSimilarity:
         """Per candidate: photometric error `d_rp` (grey levels), the paper's mean flow magnitude `d_mf`, and
         its split into `shift` (magnitude of the mean flow) and `turn` (mean magnitude of flow minus its mean), px."""
         check_inputs(query, candidates, masks, "fs")
-        sides = [self._demo_side(c, m) for c, m in zip(candidates, masks)]
+        sides = self._sides(candidates, masks)
         query_grey = cv2.cvtColor(query.rgb, cv2.COLOR_RGB2GRAY)
         query_px = _smooth(query.rgb).astype(np.float32)
         idx, fu, fv = [], [], []
