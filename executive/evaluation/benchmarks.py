@@ -132,7 +132,8 @@ def bench_episode(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", prog
     Python code a little more than the C++ renderer and physics, so the shares lean slightly towards Python).
     Render = TinyRenderer calls, physics = stepSimulation, flow = DIS (or RAFT) inside frame alignment, prior = the
     coarse motion priors (depth candidates, the object's template match, the scene's ORB match), fit = RANSAC,
-    planning = graph queries (their FS flow included).
+    planning = graph queries (their FS flow included). Shares are of the whole episode (reset included); the wall
+    time is the ticking alone.
     """
     import cProfile
     import pstats
@@ -252,8 +253,7 @@ def _code(fn) -> tuple[str, str]:
 
 def _episode_buckets(stats) -> dict[str, float]:
     """Seconds per bucket from a profile of one episode (see bench_episode)."""
-    import py_trees
-
+    from executive.evaluation.episode import run_episode
     from executive.nodes.actions import make_plan
     from robots.sim.realism import Realism
     from robots.sim.scenes import TaskEnv
@@ -285,7 +285,8 @@ def _episode_buckets(stats) -> dict[str, float]:
         # The realism layer: sensor models on every frame, and the scene's draws and distractors at reset.
         "realism": cum([Realism.measure, Realism.__init__, TaskEnv._place_distractors]),
     }
-    out["_total"] = cum([py_trees.trees.BehaviourTree.tick])
+    # The whole episode, reset included: the realism bucket's draws, and some render and physics, happen there.
+    out["_total"] = cum([run_episode])
     return out
 
 
