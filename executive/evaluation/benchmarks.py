@@ -132,8 +132,8 @@ def bench_episode(episodes: int = 5, seed: int = 1000, robot: str = "iiwa", prog
     Python code a little more than the C++ renderer and physics, so the shares lean slightly towards Python).
     Render = TinyRenderer calls, physics = stepSimulation, flow = DIS (or RAFT) inside frame alignment, prior = the
     coarse motion priors (depth candidates, the object's template match, the scene's ORB match), fit = RANSAC,
-    planning = graph queries (their FS flow included). Shares are of the whole episode (reset included); the wall
-    time is the ticking alone.
+    planning = graph queries (their FS flow included), setup = opening the bank and building the simulator and
+    the tree. Shares are of the whole episode (setup and reset included); the wall time is the ticking alone.
     """
     import cProfile
     import pstats
@@ -253,7 +253,11 @@ def _code(fn) -> tuple[str, str]:
 
 def _episode_buckets(stats) -> dict[str, float]:
     """Seconds per bucket from a profile of one episode (see bench_episode)."""
+    from executive.context import build_context
+    from executive.evaluation.banks import open_bank_in_world
     from executive.evaluation.episode import run_episode
+    from executive.trees import load_tree
+    from robots.sim.tasks import make_env
     from executive.nodes.actions import make_plan
     from robots.sim.realism import Realism
     from robots.sim.scenes import TaskEnv
@@ -284,6 +288,8 @@ def _episode_buckets(stats) -> dict[str, float]:
         "planning": cum([make_plan]),
         # The realism layer: sensor models on every frame, and the scene's draws and distractors at reset.
         "realism": cum([Realism.measure, Realism.__init__, TaskEnv._place_distractors]),
+        # Before the first tick: open the bank, build the simulator and the tree.
+        "setup": cum([open_bank_in_world, make_env, build_context, load_tree]),
     }
     # The whole episode, reset included: the realism bucket's draws, and some render and physics, happen there.
     out["_total"] = cum([run_episode])
