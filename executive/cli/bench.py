@@ -98,7 +98,8 @@ def cmd_bench_episode(args) -> int:
     lines = [f"shape-sort episode ({args.realism} world) on one core: median "
              f"{r['median_episode_wall_seconds_one_core']:.2f} s wall over "
              f"{r['episodes']} episodes ({r['success_rate']:.0%} succeeded)",
-             "  share of the whole episode (setup and reset included): " + ", ".join(f"{k} {v:.0%}" for k, v in r["shares"].items())]
+             "  share of the whole episode (setup and reset included): "
+             + ", ".join(f"{k} {v:.0%}" for k, v in r["shares"].items())]
     emit(args, r, lines)
     return 0
 

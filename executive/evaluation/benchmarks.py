@@ -256,11 +256,11 @@ def _episode_buckets(stats) -> dict[str, float]:
     from executive.context import build_context
     from executive.evaluation.banks import open_bank_in_world
     from executive.evaluation.episode import run_episode
-    from executive.trees import load_tree
-    from robots.sim.tasks import make_env
     from executive.nodes.actions import make_plan
+    from executive.trees import load_tree
     from robots.sim.realism import Realism
     from robots.sim.scenes import TaskEnv
+    from robots.sim.tasks import make_env
     from skills.servoing.alignment import align
     from skills.vision.candidate_prior import candidate_prior
     from skills.vision.flow import DISFlow, RAFTFlow
