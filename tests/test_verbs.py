@@ -122,7 +122,7 @@ def test_the_verb_runs(verb, bank, tmp_path, make_demo, capsys, monkeypatch):
     if verb == "bench episode":     # every episode renders, steps, plans, servos and fits: none of these is 0 %
         assert all(payload["shares"][k] > 0 for k in ("render", "physics", "flow", "fit", "planning", "setup")), payload
         named = sum(v for k, v in payload["shares"].items() if k != "other")
-        assert named < 1 and abs(named + payload["shares"]["other"] - 1) < 1e-9, payload   # no bucket counted twice
+        assert named < 1 and abs(named + payload["shares"]["other"] - 1) < 1e-9, payload   # the buckets fit in the episode
 
 
 def test_a_closed_stdout_ends_quietly():
