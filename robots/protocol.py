@@ -40,6 +40,9 @@ class Observation:
     joint_velocities: np.ndarray
     intrinsics: np.ndarray     # (3, 3) float64, OpenCV convention
     T_tcp_cam: np.ndarray      # (4, 4) float64
+    # When the image was exposed, in seconds on the robot's `now()` clock; NaN: unknown. Two observations with the
+    # same capture time are one frame (a driver that handed the last frame out again): no new evidence.
+    captured_at: float = float("nan")
 
     def __post_init__(self):
         h, w = self.depth.shape

@@ -9,7 +9,7 @@ Faults are given as short strings (the CLI's --fault, the eval sweeps):
     holes:P[,R]           each frame gets, with probability P, 1-4 depth holes of radius R pixels (default 12)
 Random faults draw from their own generator seeded by the episode seed, so an episode stays reproducible.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -93,8 +93,7 @@ class FaultyCamera:
                 centre = (int(self._rng.integers(w)), int(self._rng.integers(h)))
                 cv2.circle(hole, centre, int(self._holes[1]), 1, -1)
             depth[hole > 0] = 0.0       # 0 = invalid depth, as a real sensor reports it
-            obs = Observation(obs.rgb, depth, obs.T_world_tcp, obs.gripper_opening, obs.joint_positions,
-                              obs.joint_velocities, obs.intrinsics, obs.T_tcp_cam)
+            obs = replace(obs, depth=depth)
             self.holed += 1
         self._last = obs
         return obs

@@ -114,7 +114,8 @@ class URRobot(BlockingMotion):
         f = stamped.frame
         return Observation(rgb=f.rgb, depth=f.depth, T_world_tcp=self.kin.fk(q), gripper_opening=self.gripper_opening(),
                            joint_positions=q, joint_velocities=dq, intrinsics=f.K.copy(),
-                           T_tcp_cam=self.spec.camera.T_tcp_cam.copy())
+                           T_tcp_cam=self.spec.camera.T_tcp_cam.copy(),
+                           captured_at=stamped.captured_at)
 
     # --- motion --------------------------------------------------------------------------------------------------
     def start_move(self, T_world_tcp: np.ndarray, linear: bool = False) -> bool:

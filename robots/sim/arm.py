@@ -157,7 +157,8 @@ class SimRobot(BlockingMotion):
         frame = self.render().frame
         return Observation(rgb=frame.rgb, depth=frame.depth, T_world_tcp=self.kin.fk(q), gripper_opening=opening,
                            joint_positions=q, joint_velocities=dq, intrinsics=self.camera.K.copy(),
-                           T_tcp_cam=self.spec.camera.T_tcp_cam.copy())
+                           T_tcp_cam=self.spec.camera.T_tcp_cam.copy(),
+                           captured_at=self.now() - self.realism.image_latency)
 
     # --- motion ---------------------------------------------------------------------------------------------
     def _hold(self) -> None:

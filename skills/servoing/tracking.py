@@ -10,7 +10,10 @@ was turned by 15° would land 6 cm off over a 25 cm lever. A servo keyframe whos
 Each keyframe's recorded gripper action runs when it is reached; a recorded close that ends with the fingers shut on
 nothing (a missed grasp) fails the part, so that a replanning parent retries it. The threshold grows while a
 keyframe takes long (×`growth` per iteration after `grow_after`, like the paper-era code), and a keyframe that
-exhausts its iteration budget fails the part with a reason. Every step is bounded and never waits:
+exhausts its iteration budget fails the part with a reason. A frame the servo has used already (a driver that handed
+the last one out again: same capture time) is no new evidence: the step ends and the next tick looks again,
+instead of aligning it twice, which would count one bad frame's failure again and take a view from before the last
+motion for the present one. Every step is bounded and never waits:
 `PartServo.step()` polls the running motion or does one alignment and starts at most one motion, so a behaviour tree
 ticks it at its control rate and can halt it (`stop()`) mid-motion.
 """
@@ -44,14 +47,17 @@ class TrackingConfig:
     growth: float = 1.05              # threshold factor per iteration after that
     budget: int = 30                  # alignment iterations per servo keyframe
     max_fit_failures: int = 3         # consecutive failed alignments before the part fails
+    max_stale_frames: int = 20        # ticks in a row without a new camera frame (1 s at 20 Hz) before it fails
     max_step_translation: float = 0.03   # per-step motion clip, metres
     max_step_rotation: float = np.deg2rad(15.0)
     final_correction: bool = True     # apply the converged estimate's last small correction
     feed_forward: bool = True         # dead-reckon to a servo keyframe before aligning to it
 
     def __post_init__(self):
-        if self.threshold <= 0 or self.budget < 1 or self.growth < 1.0 or self.max_fit_failures < 1:
-            raise CompservoError("tracking needs threshold > 0, budget >= 1, growth >= 1, max_fit_failures >= 1")
+        if (self.threshold <= 0 or self.budget < 1 or self.growth < 1.0 or self.max_fit_failures < 1
+                or self.max_stale_frames < 1):
+            raise CompservoError("tracking needs threshold > 0, budget >= 1, growth >= 1, max_fit_failures >= 1, "
+                                 "max_stale_frames >= 1")
 
     def threshold_at(self, iteration: int) -> float:
         return self.threshold * self.growth ** max(0, iteration - self.grow_after)
@@ -132,6 +138,8 @@ class PartServo:
         self.entered = False
         self.iteration = 0
         self.fit_failures = 0
+        self.stale_frames = 0             # ticks in a row whose frame had been aligned already
+        self.last_capture = float("-inf")   # capture time of the last frame aligned
         self.steps = 0
         self.alignments: list[Alignment] = []
         self.done: StepReport | None = None
@@ -201,6 +209,13 @@ class PartServo:
     def _servo_iteration(self) -> StepReport | None:
         kf = self.demo.keyframes[self.k]
         obs = self.robot.observe()
+        if obs.captured_at <= self.last_capture:          # False for an unknown (NaN) capture time
+            self.stale_frames += 1
+            if self.stale_frames >= self.tcfg.max_stale_frames:
+                return self._finish(Status.FAILURE, f"keyframe {kf.name}: no new camera frame in "
+                                                    f"{self.stale_frames} ticks")
+            return self._report(Status.RUNNING, reason="waiting for a new camera frame")
+        self.stale_frames, self.last_capture = 0, obs.captured_at
         if self.k not in self._views:
             self._views[self.k] = demo_view(self.demo, self.k)
         a = align(self._views[self.k], obs, self.flow, self.acfg)

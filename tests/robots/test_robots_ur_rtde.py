@@ -129,7 +129,7 @@ def test_an_observe_right_after_a_motion_is_of_a_frame_captured_after_it_ended(l
     np.testing.assert_array_equal(obs.rgb, at_rest)
     np.testing.assert_array_equal(obs.joint_positions, sim.joint_state()[0])
     captured = robot.camera.frames * robot.camera.period
-    assert captured > ended
+    assert captured > ended and obs.captured_at == pytest.approx(captured)
     # It waited for that frame's delivery: the latency, and at most one frame period more.
     assert 0.1 <= robot.now() - ended <= 0.1 + robot.camera.period + 2 * sim.world.dt
 
@@ -143,7 +143,7 @@ def test_an_observe_while_moving_pairs_the_frame_with_the_joints_of_its_capture(
     assert robot.motion_state().moving
     obs = robot.observe()
     captured = robot.camera.frames * robot.camera.period
-    assert robot.now() - captured >= 0.1
+    assert robot.now() - captured >= 0.1 and obs.captured_at == pytest.approx(captured)
     times, joints = np.array([t for t, _ in truth]), np.array([q for _, q in truth])
     then = np.array([np.interp(captured, times, joints[:, j]) for j in range(joints.shape[1])])
     np.testing.assert_allclose(obs.joint_positions, then, atol=1e-4)

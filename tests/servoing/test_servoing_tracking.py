@@ -1,4 +1,6 @@
 """Sequence tracking: threshold growth, budgets, and short end-to-end servos in sim."""
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -46,22 +48,76 @@ def test_budget_ends_a_stuck_keyframe_with_a_reason(demo_and_scene):
     assert len(result.alignments) == 3
 
 
+@contextlib.contextmanager
+def no_demo_depth(demo):
+    """No demo depth anywhere (no depth prior either): every fit fails."""
+    saved = [kf.depth for kf in demo.keyframes]
+    for kf in demo.keyframes:
+        kf.depth = np.zeros_like(kf.depth)
+    try:
+        yield
+    finally:
+        for kf, d in zip(demo.keyframes, saved):
+            kf.depth = d
+
+
 def test_failed_fits_end_the_part_without_moving(demo_and_scene):
     env, demo, _ = demo_and_scene
     env.reset(seed=0)
     k = [kf.name for kf in demo.keyframes].index("locate_high")
-    saved = [kf.depth for kf in demo.keyframes]
-    for kf in demo.keyframes:                           # no demo depth anywhere (no prior either): every fit fails
-        kf.depth = np.zeros_like(kf.depth)
     before = env.robot.tcp_pose()
-    try:
+    with no_demo_depth(demo):
         result = PartServo(env.robot, demo, Part("d", 0, ("locate",), k, k), make_flow("dis"),
                            tracking=TrackingConfig(max_fit_failures=2)).run()
-    finally:
-        for kf, d in zip(demo.keyframes, saved):
-            kf.depth = d
     assert result.status is Status.FAILURE and "alignment failed 2 times" in result.reason
     np.testing.assert_allclose(env.robot.tcp_pose(), before, atol=1e-9)
+
+
+class RepeatingCamera:
+    """The scene's robot, but its camera hands every new frame out `times` times (None: the first one for ever), as
+    a driver that gives the last frame again when none came (evaluation/faults.py's drop)."""
+
+    def __init__(self, robot, times: int | None):
+        self._robot, self.times, self.observed = robot, times, 0
+        self._last, self._handed = None, 0
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+    def observe(self):
+        self.observed += 1
+        if self._last is None or (self.times is not None and self._handed >= self.times):
+            self._last, self._handed = self._robot.observe(), 0
+        self._handed += 1
+        return self._last
+
+
+def test_a_frame_handed_out_twice_is_aligned_once_and_its_failure_counted_once(demo_and_scene):
+    env, demo, _ = demo_and_scene
+    env.reset(seed=0)
+    k = keyframe(demo, "locate_high")
+    robot = RepeatingCamera(env.robot, times=2)
+    with no_demo_depth(demo):
+        result = PartServo(robot, demo, Part("d", 0, ("locate",), k, k), make_flow("dis"),
+                           tracking=TrackingConfig(max_fit_failures=2)).run()
+    assert result.status is Status.FAILURE and "alignment failed 2 times" in result.reason
+    # Frame 1 failed, its second showing was skipped, frame 2 failed: two frames, two alignments, three observes.
+    assert len(result.alignments) == 2 and robot.observed == 3
+
+
+def test_a_camera_that_delivers_no_new_frame_fails_the_part_with_the_reason(demo_and_scene):
+    env, demo, _ = demo_and_scene
+    env.reset(seed=0)
+    k = keyframe(demo, "locate_high")
+    env.robot.move_to(demo.tcp_poses[demo.keyframes[k].frame])
+    robot = RepeatingCamera(env.robot, times=None)
+    result = PartServo(robot, demo, Part("d", 0, ("locate",), k, k), make_flow("dis"),
+                       tracking=TrackingConfig(threshold=1e-7, max_stale_frames=3)).run()
+    assert result.status is Status.FAILURE
+    assert result.reason == "keyframe locate_high: no new camera frame in 3 ticks"
+    assert len(result.alignments) == 1 and robot.observed == 4
+    with pytest.raises(CompservoError):
+        TrackingConfig(max_stale_frames=0)
 
 
 def keyframe(demo, name: str) -> int:

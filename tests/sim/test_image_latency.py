@@ -72,6 +72,7 @@ def test_a_moving_arm_is_seen_where_it_was_latency_ago_and_measured_where_it_is(
         # The frame is paired with the joints of its capture time, not those measured now.
         np.testing.assert_allclose(obs.joint_positions, q_then, atol=1e-12)
         np.testing.assert_allclose(obs.T_world_tcp, robot.kin.fk(q_then), atol=1e-12)
+        assert obs.captured_at == pytest.approx(robot.now() - LATENCY_S)       # the capture time says so too
         assert np.linalg.norm(obs.T_world_tcp[:3, 3] - robot.kin.fk(q_now)[:3, 3]) > 0.004
         seen = robot.render()                                                  # the segmentation of the same frame
 
