@@ -2,9 +2,10 @@
 the selection benchmark's bank and the test banks all come from `bank_on_first_use`, under
 $COMPSERVO_HOME/banks/PROFILE/ (one folder per realism profile, so a run never finds a bank of another world).
 
-A bank records the digest of the expert's code it was recorded with; when that code has changed since, the bank is
-recorded again, so that a default bank never keeps demonstrations the current expert would not make; so is a bank
-recorded under an older version of its realism profile (the profile's numbers changed).
+A bank records the digest of the code it was recorded by (the expert's, the recorder's and the simulator's, under
+its info key "expert"); when that code has changed since, the bank is recorded again, so that a default bank never
+keeps demonstrations the current expert and simulator would not make; so is a bank recorded under an older version
+of its realism profile (the profile's numbers changed).
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from executive.context import open_bank
-from executive.evaluation.recording import expert_digest, record_bank
+from executive.evaluation.recording import record_bank, recording_digest
 from executive.evaluation.seeds import (DEFAULT_BANK_SEED, DEFAULT_SHAPE_BANK_SEEDS, MULTI_OBJECT_BANK_SEED,
                                         SELECTION_BENCH_BANK_SEED, TEST_BANK_SEED, check)
 from robots.errors import CompservoError
@@ -50,8 +51,9 @@ def bank_on_first_use(folder: Path, task: str, robot: str, demos: int, seeds: in
     folder = Path(folder)
     bank = Bank(folder)
     info = bank.info() or {}
-    if len(bank) and info.get("expert") != expert_digest():
-        log.warning("bank %s was recorded by another version of the scripted expert: recording it again", folder)
+    if len(bank) and info.get("expert") != recording_digest():
+        log.warning("bank %s was recorded by another version of the scripted expert or the simulator: recording it "
+                    "again", folder)
         shutil.rmtree(folder)
         bank = Bank(folder)
     elif len(bank) and info.get("realism") != bank_realism(load_profile(realism)):

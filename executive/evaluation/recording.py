@@ -10,9 +10,11 @@ import inspect
 import logging
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+import robots
 from robots.errors import CompservoError
 from robots.sim import experts
 from robots.sim.experts import Waypoint, run_expert
@@ -28,13 +30,22 @@ log = logging.getLogger(__name__)
 CONTROL_RATE_HZ = 10.0
 
 
-def expert_digest() -> str:
-    """A hash of the scripted expert's and the recorder's code: a bank recorded on first use by other code is
-    recorded again (executive/evaluation/banks.py)."""
+# The simulated world a demo is recorded in, besides the expert: scenes, camera, arm, physics, and the robots' own
+# files (their kinematics, camera mounts and specs). Realism profiles are keyed on their own (banks.py).
+ROBOTS = Path(robots.__file__).parent
+SIMULATOR_FILES = ("sim/*.py", "*.py", "data/*.yaml")
+
+
+def recording_digest() -> str:
+    """A hash of the code a demo is recorded by: the scripted expert's, the recorder's and the simulator's. A bank
+    recorded on first use by other code is recorded again (executive/evaluation/banks.py), so that a cached bank is
+    never older than the world it stands for."""
     h = hashlib.sha1()
     for module in (experts, demo_recorder):
         h.update(inspect.getsource(module).encode())
     h.update(inspect.getsource(_ExpertRecorder).encode() + inspect.getsource(record_demo).encode())
+    for path in sorted({f for pattern in SIMULATOR_FILES for f in ROBOTS.glob(pattern)}):
+        h.update(path.relative_to(ROBOTS).as_posix().encode() + path.read_bytes())
     return h.hexdigest()[:12]
 
 
@@ -137,5 +148,5 @@ def record_bank(env: TaskEnv, bank: Bank, demos: int, seed: int, frame_images: b
             progress.set_postfix(attempted=attempted)
     elapsed = time.perf_counter() - t0
     sizes = [bank.path(i).stat().st_size for i in ids]
-    note_recording(bank, env.robot.spec, bank_realism(env.profile), len(ids), attempted, expert=expert_digest())
+    note_recording(bank, env.robot.spec, bank_realism(env.profile), len(ids), attempted, expert=recording_digest())
     return RecordResult(len(ids), attempted, elapsed / max(1, len(ids)), float(np.median(sizes)) if sizes else 0.0, ids)

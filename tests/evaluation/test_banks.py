@@ -14,7 +14,7 @@ def test_a_bank_on_first_use_is_recorded_once_and_again_after_the_expert_changed
     folder = tmp_path / "bank"
     banks.bank_on_first_use(folder, "shape_sort", "iiwa", 1, 0)
     first = Bank.open(folder)
-    assert len(first) == 1 and first.info()["expert"] == recording.expert_digest()
+    assert len(first) == 1 and first.info()["expert"] == recording.recording_digest()
     stamp = first.path("demo_0000").stat().st_mtime_ns
     banks.bank_on_first_use(folder, "shape_sort", "iiwa", 1, 0)           # nothing to do: the same file
     assert Bank.open(folder).path("demo_0000").stat().st_mtime_ns == stamp
@@ -22,18 +22,34 @@ def test_a_bank_on_first_use_is_recorded_once_and_again_after_the_expert_changed
     assert Bank.open(folder).ids == ["demo_0000", "demo_0001"]
     assert Bank.open(folder).path("demo_0000").stat().st_mtime_ns == stamp
 
-    monkeypatch.setattr(banks, "expert_digest", lambda: "another-expert")
+    monkeypatch.setattr(banks, "recording_digest", lambda: "another-expert")
     with caplog.at_level("WARNING"):
         banks.bank_on_first_use(folder, "shape_sort", "iiwa", 1, 0)
     again = Bank.open(folder)
-    assert "another version of the scripted expert" in caplog.text
+    assert "another version of the scripted expert or the simulator" in caplog.text
     assert again.ids == ["demo_0000"] and again.info()["recorded"] == 1
 
 
-def test_the_expert_digest_follows_the_expert_code(monkeypatch):
-    before = recording.expert_digest()
+def test_the_recording_digest_follows_the_expert_code(monkeypatch):
+    before = recording.recording_digest()
     monkeypatch.setattr(recording.inspect, "getsource", lambda obj: "changed " + repr(obj))
-    assert recording.expert_digest() != before
+    assert recording.recording_digest() != before
+
+
+def test_the_recording_digest_follows_the_simulator_and_the_robots_files(tmp_path, monkeypatch):
+    """A change to the scene, the camera or a robot's file (not the expert's) changes the demos too."""
+    import shutil
+    copy = tmp_path / "robots"
+    shutil.copytree(recording.ROBOTS, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    monkeypatch.setattr(recording, "ROBOTS", copy)
+    before = recording.recording_digest()
+    assert before == recording.recording_digest()
+    for changed in ("sim/camera.py", "data/iiwa.yaml"):
+        (copy / changed).write_text((copy / changed).read_text() + "\n# changed\n")
+        assert recording.recording_digest() != before
+        before = recording.recording_digest()
+    (copy / "real" / "arm.py").write_text("# the real cell records nothing in the simulator\n")
+    assert recording.recording_digest() == before
 
 
 def test_a_bank_on_first_use_is_recorded_again_when_its_profile_changed(tmp_path, monkeypatch, caplog):
