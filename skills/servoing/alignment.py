@@ -104,6 +104,10 @@ class AlignmentConfig:
     # should be, and nothing would stand under the mask. Above this height a plane fitted to an object's top lies
     # farther than `max_table_shift` from the table's and the gate is silent; the shapes stand 30 mm, the lid 65.
     object_gate_min_height: float = 0.015  # metres
+    # Where neither view has depth at the mask (a close-up), the planar correspondences hold the camera's height,
+    # and this holds its yaw too: the similarity's rotation inside a plain mask is no measurement
+    # (skills/vision/correspondence.py: planar_correspondences). The yaw was set at the last keyframe with depth.
+    hold_yaw_without_depth: bool = True
 
     def __post_init__(self):
         if self.mode not in ALIGNMENT_MODES:
@@ -307,7 +311,10 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
         # Gravity-aligned camera frames: rotate each side by its own camera-to-world rotation.
         R_d = (view.T_world_tcp @ view.T_tcp_cam)[:3, :3]
         R_l = obs.T_world_cam[:3, :3]
-        fit = ransac_yaw(corr.demo_points @ R_d.T, corr.live_points @ R_l.T, **fit_args)
+        # Held (a close-up without depth): the live camera keeps its yaw, so the fit may only translate it.
+        R_ld = R_l @ R_d.T
+        held = np.arctan2(R_ld[1, 0], R_ld[0, 0]) if corr.held and config.hold_yaw_without_depth else None
+        fit = ransac_yaw(corr.demo_points @ R_d.T, corr.live_points @ R_l.T, fixed_yaw=held, **fit_args)
         T_g = fit.T
         T_live_demo = np.eye(4)
         T_live_demo[:3, :3] = R_l.T @ T_g[:3, :3] @ R_d

@@ -27,6 +27,7 @@ class Correspondences:
     live_pixels: np.ndarray   # (N, 2) float64 (u, v), sub-pixel
     reason: str = ""          # why the set is empty (or "" when it is not)
     counts: dict[str, int] = field(default_factory=dict)  # how many mask pixels each check dropped
+    held: bool = False        # planar, with depth in neither view: the servo holds the camera's height and yaw
 
     def __len__(self) -> int:
         return int(self.demo_points.shape[0])
@@ -156,11 +157,14 @@ def planar_correspondences(demo_depth: np.ndarray, mask: np.ndarray, K_demo: np.
     - the keyframe has depth and the live view has none: the live camera is nearer than the keyframe's, and the live
       side is lifted at z / the similarity's scale, so the looming of the image moves the camera back up into range;
     - the keyframe has none either (a close-up demo keyframe): the live side is lifted at the same z and the servo
-      holds the camera's height, which the feed-forward from the last keyframe with depth set. It then moves as
-      image-based visual servoing with an estimated depth does (the estimate only scales the steps; where the flow
-      is zero the views match). On a plain shape the scale of a similarity fitted to DIS inside a uniform mask is
-      no measurement: under harsh (dev seed 8804) it jumped between 0.84 and 1.03 from step to step, up to 30 mm of
-      height at 0.16 m, and pre_grasp never settled; holding the height it converged in 2 steps.
+      holds the camera's height and yaw (`held`), which the feed-forward from the last keyframe with depth set. It
+      then moves as image-based visual servoing with an estimated depth does (the estimate only scales the steps;
+      where the flow is zero the views match). On a plain shape the scale and the rotation of a similarity fitted to
+      DIS inside a uniform mask are no measurement: under harsh (dev seed 8804) the scale jumped between 0.84 and
+      1.03 from step to step, up to 30 mm of height at 0.16 m, and pre_grasp never settled; holding the height it
+      converged in 2 steps. Under plain on the UR3 (dev seed 8802) the yaw read 0.6° on a view 0° off and 0.8° on
+      one 2° off; fitted, it swung ±1-2.6° from step to step, dragging the camera ±2-6 mm along with it over the
+      tool's lever, and pre_grasp never settled; holding the yaw it converged in 3 steps.
     None when the flow cannot support it.
     """
     z = demo_depth[mask]
@@ -196,4 +200,4 @@ def planar_correspondences(demo_depth: np.ndarray, mask: np.ndarray, K_demo: np.
     z_live = z_demo / scale if demo_has_depth else z_demo
     return Correspondences(backproject(demo_px[:, 0], demo_px[:, 1], z_demo, K_demo),
                            backproject(live_px[:, 0], live_px[:, 1], z_live, K_live),
-                           demo_px, live_px, counts={"planar": int(len(demo_px))})
+                           demo_px, live_px, counts={"planar": int(len(demo_px))}, held=not demo_has_depth)

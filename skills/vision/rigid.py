@@ -252,11 +252,13 @@ def _rz(th: float) -> np.ndarray:
 
 def ransac_yaw(A: np.ndarray, B: np.ndarray, *, threshold: float = 0.002, confidence: float = 0.99,
                outlier_ratio: float = 0.5, sample_size: int = 2, max_iterations: int = 500, min_points: int = 32,
-               min_inlier_ratio: float = 0.3, seed: int | np.random.Generator = 0) -> RigidFit:
+               min_inlier_ratio: float = 0.3, seed: int | np.random.Generator = 0,
+               fixed_yaw: float | None = None) -> RigidFit:
     """Robust 4-DoF fit B ≈ Rz(θ)·A + t (yaw about z and a translation) for gravity-aligned point sets.
 
     The servo's yaw-only mode keeps the tool pointing down, so only x, y, z and yaw are estimated: with two
-    fewer unknowns a minimal sample is two points, and tilt noise cannot leak into the translation.
+    fewer unknowns a minimal sample is two points, and tilt noise cannot leak into the translation. With
+    `fixed_yaw` θ is given and only t is fitted (a minimal sample is one point).
     Same gates and failure semantics as `ransac_rigid`.
     """
     A, B = _as_points(A, "A"), _as_points(B, "B")
@@ -275,21 +277,27 @@ def ransac_yaw(A: np.ndarray, B: np.ndarray, *, threshold: float = 0.002, confid
                        n, 0, float("nan"), 0, inliers_all)
     a, b = A[idx_finite], B[idx_finite]
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    if fixed_yaw is not None:
+        sample_size = 1
     iters = min(max_iterations, ransac_iterations(confidence, outlier_ratio, sample_size))
     idx = _sample_indices(rng, n, iters, sample_size)
 
     # Minimal fits for all hypotheses at once (closed-form 2D Procrustes on x, y; mean offset in z).
     sa, sb = a[idx], b[idx]                                   # (h, k, 3)
     ca, cb = sa.mean(axis=1), sb.mean(axis=1)
-    ac, bc = sa - ca[:, None], sb - cb[:, None]
-    s = np.einsum("hk,hk->h", ac[..., 0], bc[..., 1]) - np.einsum("hk,hk->h", ac[..., 1], bc[..., 0])
-    c = np.einsum("hk,hk->h", ac[..., 0], bc[..., 0]) + np.einsum("hk,hk->h", ac[..., 1], bc[..., 1])
-    spread = np.einsum("hkd,hkd->h", ac[..., :2], ac[..., :2])
-    ok = spread > (threshold * threshold)                       # two samples too close say nothing about yaw
-    if not ok.any():
-        return _failed("every RANSAC sample was degenerate (points too close together)", n, 0, float("nan"),
-                       iters, inliers_all)
-    th = np.arctan2(s[ok], c[ok])
+    if fixed_yaw is None:
+        ac, bc = sa - ca[:, None], sb - cb[:, None]
+        s = np.einsum("hk,hk->h", ac[..., 0], bc[..., 1]) - np.einsum("hk,hk->h", ac[..., 1], bc[..., 0])
+        c = np.einsum("hk,hk->h", ac[..., 0], bc[..., 0]) + np.einsum("hk,hk->h", ac[..., 1], bc[..., 1])
+        spread = np.einsum("hkd,hkd->h", ac[..., :2], ac[..., :2])
+        ok = spread > (threshold * threshold)                   # two samples too close say nothing about yaw
+        if not ok.any():
+            return _failed("every RANSAC sample was degenerate (points too close together)", n, 0, float("nan"),
+                           iters, inliers_all)
+        th = np.arctan2(s[ok], c[ok])
+    else:
+        ok = np.ones(len(idx), dtype=bool)
+        th = np.full(len(idx), float(fixed_yaw))
     cos, sin = np.cos(th)[:, None], np.sin(th)[:, None]
     tx = cb[ok, 0] - (np.cos(th) * ca[ok, 0] - np.sin(th) * ca[ok, 1])
     ty = cb[ok, 1] - (np.sin(th) * ca[ok, 0] + np.cos(th) * ca[ok, 1])
@@ -310,7 +318,10 @@ def ransac_yaw(A: np.ndarray, B: np.ndarray, *, threshold: float = 0.002, confid
     for _ in range(2):          # refit on the inliers, re-select, refit once more
         if np.count_nonzero(mask) < sample_size:
             break
-        theta, t = _yaw_fit(a, b, mask.astype(np.float64))
+        if fixed_yaw is None:
+            theta, t = _yaw_fit(a, b, mask.astype(np.float64))
+        else:
+            t = np.mean(b[mask] - a[mask] @ _rz(theta).T, axis=0)
         res = a @ _rz(theta).T + t - b
         r2 = np.einsum("nd,nd->n", res, res)
         mask = r2 < thr2
