@@ -26,6 +26,17 @@ def test_yaw_fit_recovers_the_transform_with_outliers():
     np.testing.assert_allclose(fit.T[:3, 2], [0, 0, 1])          # a pure turn about z
 
 
+def test_a_given_yaw_is_kept_and_only_the_translation_fitted():
+    A, B, th, t = _yaw_data(0)
+    fit = ransac_yaw(A, B, fixed_yaw=th)
+    assert fit.success and 0.55 < fit.inlier_ratio < 0.65
+    np.testing.assert_allclose(fit.T[:3, :3], _rz(th), atol=1e-12)
+    assert np.linalg.norm(fit.T[:3, 3] - t) < 1e-4
+    # Another yaw than the data's: kept all the same; the translation is the inliers' best under it.
+    held = ransac_yaw(A, B, fixed_yaw=0.0, min_inlier_ratio=0.0)
+    np.testing.assert_allclose(held.T[:3, :3], np.eye(3), atol=1e-12)
+
+
 def test_yaw_fit_is_seeded_and_gated():
     A, B, *_ = _yaw_data(1)
     np.testing.assert_array_equal(ransac_yaw(A, B, seed=3).T, ransac_yaw(A, B, seed=3).T)
