@@ -2,6 +2,8 @@
 realism profile changed."""
 from __future__ import annotations
 
+import shutil
+
 import pytest
 
 from executive.evaluation import banks, recording
@@ -38,7 +40,6 @@ def test_the_recording_digest_follows_the_expert_code(monkeypatch):
 
 def test_the_recording_digest_follows_the_simulator_and_the_robots_files(tmp_path, monkeypatch):
     """A change to the scene, the camera or a robot's file (not the expert's) changes the demos too."""
-    import shutil
     copy = tmp_path / "robots"
     shutil.copytree(recording.ROBOTS, copy, ignore=shutil.ignore_patterns("__pycache__"))
     monkeypatch.setattr(recording, "ROBOTS", copy)
