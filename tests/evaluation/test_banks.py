@@ -1,5 +1,5 @@
-"""Banks on first use: recorded once, topped up when short, recorded again when the scripted expert's code or the
-realism profile changed."""
+"""Banks on first use: recorded once, topped up when short, recorded again when the code that records them (the
+scripted expert, the recorder, the simulator) or the realism profile changed."""
 from __future__ import annotations
 
 import shutil
