@@ -231,7 +231,7 @@ def test_robot_protocol_and_no_privileged_fields(robot_on_table):
     obs = robot.observe()
     fields = {f.name for f in dataclasses.fields(obs)}
     assert fields == {"rgb", "depth", "T_world_tcp", "gripper_opening", "joint_positions", "joint_velocities",
-                      "intrinsics", "T_tcp_cam"}
+                      "intrinsics", "T_tcp_cam", "captured_at"}      # the frame's own timestamp, no ground truth
     for name in ("segmentation", "seg", "mask", "masks", "object_pose", "object_poses", "objects"):
         assert not hasattr(obs, name), name
     assert not any(k in n.lower() for n in dir(obs) for k in ("seg", "mask", "object"))
