@@ -212,3 +212,29 @@ def test_replaying_a_demo_on_a_nearby_scene_sorts_the_shape():
         assert env.stages()["success"]
     finally:
         env.close()
+
+
+def test_a_close_up_without_depth_keeps_the_live_yaw_and_corrects_the_position(demo_and_scene):
+    """At pre_grasp neither view has depth at the mask: the planar fit holds the height and the yaw and only moves
+    the camera across (skills/vision/correspondence.py: planar_correspondences)."""
+    from scipy.spatial.transform import Rotation
+    from skills.servoing.alignment import align
+    from skills.servoing.tracking import demo_view
+    env, demo, _ = demo_and_scene
+    env.reset(seed=0)                                   # the demo's own scene
+    k = keyframe(demo, "pre_grasp")
+    view = demo_view(demo, k)
+    assert not np.any(view.depth[view.mask] > 0)        # a close-up: below the camera's minimum range
+    T = demo.tcp_poses[demo.keyframes[k].frame].copy()
+    T[:3, 3] += (0.002, 0.0, 0.0)
+    T[:3, :3] = Rotation.from_euler("z", np.deg2rad(2.0)).as_matrix() @ T[:3, :3]
+    assert env.robot.move_to(T)
+    env.robot.await_current_frame()
+    obs = env.robot.observe()
+    a = align(view, obs, make_flow("dis"))
+    assert a.success and "planar" in a.prior
+    turn = Rotation.from_matrix(a.T_world_tcp_goal[:3, :3] @ obs.T_world_tcp[:3, :3].T).magnitude()
+    assert turn < 1e-4                                  # the yaw is kept (0.006°: the tilts differ by µrad)
+    move = a.T_world_tcp_goal[:3, 3] - obs.T_world_tcp[:3, 3]
+    assert abs(move[2]) < 1e-6                          # and so is the height
+    assert move[0] < -0.001                             # the 2 mm offset is taken back, most of it
