@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 
 from executive.evaluation.servo_check import keyframe_above_target
@@ -13,11 +12,3 @@ def keyframe_scene():
     view, T_kf = keyframe_above_target(env)
     yield env, view, T_kf
     env.close()
-
-
-def offset_pose(T: np.ndarray, dxyz, dyaw_deg: float) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-    out = T.copy()
-    out[:3, 3] += dxyz
-    out[:3, :3] = Rotation.from_euler("z", np.deg2rad(dyaw_deg)).as_matrix() @ T[:3, :3]
-    return out

@@ -1,8 +1,8 @@
 """Frame alignment on rendered sim pairs: accuracy, modes, and bad input that must never move the arm."""
 import numpy as np
 import pytest
-from conftest import offset_pose
 from rgbd_scene import SIZE, K, level_table, render
+from scipy.spatial.transform import Rotation
 
 from robots.errors import CompservoError
 from robots.protocol import Observation
@@ -10,6 +10,14 @@ from robots.sim.scene_config import yaw_of
 from robots.sim.shapes import trapeze_outline
 from skills.servoing.alignment import AlignmentConfig, DemoView, align, clip_motion, servo_mask, tcp_motion_loss
 from skills.vision.flow import make_flow
+
+
+def offset_pose(T: np.ndarray, dxyz, dyaw_deg: float) -> np.ndarray:
+    """T moved by dxyz (world metres) and turned by dyaw_deg about the world's z."""
+    out = T.copy()
+    out[:3, 3] += dxyz
+    out[:3, :3] = Rotation.from_euler("z", np.deg2rad(dyaw_deg)).as_matrix() @ T[:3, :3]
+    return out
 
 
 def _errors(T, T_ref):
