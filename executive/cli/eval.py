@@ -77,6 +77,9 @@ def register(sub) -> None:
     p.add_argument("--mode", default="yaw", help="action mode: yaw (tool down, default) or 6dof")
     p.add_argument("--iterations", type=int, default=30, help="servo iterations per trial (default: 30)")
     p.add_argument("--trials-out", default=None, help="also write every trial's figures to this JSON file")
+    p.add_argument("--calibrate", action="store_true",
+                   help="hand-eye calibrate the camera (as `compservo calibrate`) on the keyframe's mount and again "
+                        "after the profile's re-mount, so that the servo returns the tool rather than the camera")
     add_world(p)
 
 
@@ -159,7 +162,8 @@ def cmd_servo_check(args) -> int:
     if args.mode not in ("yaw", "6dof"):
         raise CompservoError(f"unknown mode '{args.mode}'; choose one of: yaw, 6dof")
     cfg = ServoCheckConfig(trials=args.trials, seed=args.seed, flow=args.flow, mode=args.mode,
-                           iterations=args.iterations, raft_weights=args.raft_weights, realism=checked_realism(args))
+                           iterations=args.iterations, raft_weights=args.raft_weights, realism=checked_realism(args),
+                           calibrate=args.calibrate)
     with progress(args.trials, f"servo-check {args.robot}") as bar:
         bar.unit = "trial"
         res = servo_check(args.robot, cfg, progress=bar)
@@ -174,5 +178,9 @@ def cmd_servo_check(args) -> int:
              f"{res['median_view_position_error_mm']:.3f} mm / {res['median_view_yaw_error_deg']:.3f} deg",
              f"  first estimate: median {res['first_estimate_median_position_error_mm']:.3f} mm / "
              f"{res['first_estimate_median_yaw_error_deg']:.3f} deg"]
+    if res["calibration_error"]:
+        lines.append("  calibrated mounts, error against the true ones: " + "; ".join(
+            f"{side} {e['position_error_mm']:.2f} mm / {e['rotation_error_deg']:.3f} deg"
+            for side, e in res["calibration_error"].items()))
     emit(args, res, lines)
     return 0

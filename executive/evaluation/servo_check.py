@@ -10,6 +10,11 @@ realistic), before any re-mount of the check's own. A re-mount moves the tool ag
 returns the camera to the keyframe's view leaves the tool off by it: the errors are given against the keyframe's TCP
 pose (what the tool does) and against the TCP pose at which the re-mounted camera sees the keyframe's view (what a
 camera servo can reach, "view_*"), with the re-mount's own offset between the two.
+
+With `calibrate` the camera's mount is calibrated as a lab calibrates it after putting a camera back
+(`robots/calibration.py`, a ChArUco board in the cleared cell): once on the keyframe's mount, which the keyframe then
+records, and once on the re-mounted camera, which the observations then report. Alignment takes each side's mount
+(`skills/servoing/alignment.py`), so the servo returns the tool, not the camera, to the keyframe.
 """
 from __future__ import annotations
 
@@ -21,6 +26,7 @@ from scipy.spatial.transform import Rotation
 
 from executive.evaluation.provenance import provenance
 from robots.angles import wrap_angle
+from robots.sim.calibration_board import calibrate_in_sim
 from robots.sim.experts import ScriptedExpert, tcp_yaw
 from robots.sim.profiles import DEFAULT_PROFILE, RealismProfile
 from robots.sim.shapes import get_shape
@@ -53,6 +59,8 @@ class ServoCheckConfig:
     # The light drawn again from the profile between keyframe and servo, as a demo and a live view are lit on two
     # days (the lighting within one episode is otherwise fixed).
     relight: bool = False
+    # Hand-eye calibrate the keyframe's camera mount and the re-mounted one (see the module docstring).
+    calibrate: bool = False
 
 
 def _errors(T: np.ndarray, T_ref: np.ndarray) -> tuple[float, float]:
@@ -85,11 +93,24 @@ def keyframe_above_target(env) -> tuple[DemoView, np.ndarray]:
     T_kf = env.robot.tcp_pose()
     frame, seg = env.robot.render()
     view = DemoView(frame.rgb, frame.depth, env.foreground_mask(seg, "target_shape"), frame.K, T_kf,
-                    env.spec_robot.camera.T_tcp_cam.copy())
+                    env.robot.camera_mount.copy())
     return view, T_kf
 
 
+def _calibrations(robot: str, cfg: ServoCheckConfig) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The keyframe's and the re-mounted camera's mounts as a hand-eye calibration finds them in the check's world,
+    and their errors against the true mounts (evaluation only)."""
+    extra = remount_offset(cfg.remount_mm, cfg.remount_deg) if cfg.remount_mm or cfg.remount_deg else None
+    demo, demo_scores = calibrate_in_sim(robot, cfg.realism, cfg.seed, demonstration=True)
+    live, live_scores = calibrate_in_sim(robot, cfg.realism, cfg.seed, remount=extra)
+    errors = {side: {k: round(scores[k], 4) for k in ("position_error_mm", "rotation_error_deg")}
+              for side, scores in (("keyframe", demo_scores), ("episode", live_scores))}
+    return demo.T_tcp_cam, live.T_tcp_cam, errors
+
+
 def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
+    t_start = time.perf_counter()
+    mount_demo, mount_live, calibration = _calibrations(robot, cfg) if cfg.calibrate else (None, None, None)
     env = make_env("shape_sort", robot, realism=cfg.realism)
     # The oracle reads both camera poses from the simulator, so it is built per step below.
     flow = None if cfg.flow == "oracle" else make_flow(cfg.flow, **({"weights": cfg.raft_weights}
@@ -98,9 +119,10 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     tcfg = TrackingConfig()
     rng = np.random.default_rng(cfg.seed)
     trials = []
-    t_start = time.perf_counter()
     try:
         env.reset(seed=cfg.seed, options={"demonstration": True})
+        if mount_demo is not None:
+            env.robot.use_camera_calibration(mount_demo)
         view, T_kf = keyframe_above_target(env)
         T_world_cam_kf = T_kf @ env.robot.realism.T_tcp_cam          # the keyframe's true camera pose
         # From here an episode: the profile's re-mount since the demo, then the check's own.
@@ -109,6 +131,8 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
             env.robot.remount_camera(remount_offset(cfg.remount_mm, cfg.remount_deg))
         if cfg.relight:
             env.robot.realism.redraw_light(cfg.seed + 1)
+        if mount_live is not None:
+            env.robot.use_camera_calibration(mount_live)
         # Where the TCP is when the re-mounted camera sees the keyframe's view: the best a camera servo can do. The
         # tool's error against the keyframe's TCP pose is that error plus the re-mount's (see the module docstring).
         T_view = T_world_cam_kf @ np.linalg.inv(env.robot.realism.T_tcp_cam)
@@ -163,6 +187,7 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
         "median_view_position_error_mm": med("view_position_error_mm", conv),
         "median_view_yaw_error_deg": med("view_yaw_error_deg", conv),
         "remount_tcp_offset_mm": remount[0], "remount_tcp_offset_deg": remount[1],
+        "calibrated": cfg.calibrate, "calibration_error": calibration,
         "median_iterations": med("iterations", conv),
         "first_estimate_median_position_error_mm": med("first_position_error_mm", trials),
         "first_estimate_median_yaw_error_deg": med("first_yaw_error_deg", trials),

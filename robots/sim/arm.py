@@ -57,6 +57,7 @@ class SimRobot(BlockingMotion):
         self.link_index = links
         self.limits = Limits(self.spec.max_velocity, self.spec.max_acceleration, self.spec.max_jerk)
         self.camera = WristCamera(self.spec.camera, self.client)
+        self.camera_mount = self.spec.camera.T_tcp_cam.copy()   # what observations report (nominal until calibrated)
         self.realism = realism or Realism("ideal", self.name, 0, self.spec.camera.T_tcp_cam, self.camera.K)
         # The camera as it truly is (mount and intrinsics off the calibration); observations carry the nominal ones.
         self._true_projection = None if self.realism.camera_exact else \
@@ -138,6 +139,11 @@ class SimRobot(BlockingMotion):
         """Take the camera off and put it back `T_offset` away (evaluation: the calibration is not told)."""
         self.realism.T_tcp_cam = self.realism.T_tcp_cam @ T_offset
 
+    def use_camera_calibration(self, T_tcp_cam: np.ndarray) -> None:
+        """Report the camera mount a hand-eye calibration found (`robots/calibration.py`) in every observation from
+        now on, as the real cell reports the one `compservo calibrate --write` saved. The camera stays where it is."""
+        self.camera_mount = np.asarray(T_tcp_cam, dtype=np.float64).copy()
+
     def await_current_frame(self) -> None:
         """Let the colour latency pass with the arm at rest, so that the next frame shows the world as it is now: a
         demonstrator holding still at a keyframe until the camera has seen it (scripts only; a node never waits)."""
@@ -157,7 +163,7 @@ class SimRobot(BlockingMotion):
         frame = self.render().frame
         return Observation(rgb=frame.rgb, depth=frame.depth, T_world_tcp=self.kin.fk(q), gripper_opening=opening,
                            joint_positions=q, joint_velocities=dq, intrinsics=self.camera.K.copy(),
-                           T_tcp_cam=self.spec.camera.T_tcp_cam.copy(),
+                           T_tcp_cam=self.camera_mount.copy(),
                            captured_at=self.now() - self.realism.image_latency)
 
     # --- motion ---------------------------------------------------------------------------------------------

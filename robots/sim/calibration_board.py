@@ -88,8 +88,8 @@ def board_on_table(board: CharucoBoard, centre_xy, yaw: float = 0.0) -> np.ndarr
     return T
 
 
-def calibration_scene(robot: str, realism: str = "realistic", seed: int = 0, board: CharucoBoard | None = None
-                      ) -> tuple[TaskEnv, np.ndarray, np.ndarray]:
+def calibration_scene(robot: str, realism: str = "realistic", seed: int = 0, board: CharucoBoard | None = None,
+                      demonstration: bool = False) -> tuple[TaskEnv, np.ndarray, np.ndarray]:
     """The robot's cell under `realism`, cleared of the task's objects, with a board put down by hand near the
     object area: (env, T_world_board meant, T_world_board true). Close the env when done.
 
@@ -99,7 +99,7 @@ def calibration_scene(robot: str, realism: str = "realistic", seed: int = 0, boa
     """
     board = board or CharucoBoard()
     env = make_env("shape_sort", robot, realism=realism)
-    env.reset(seed=seed, options={"distractors": False})
+    env.reset(seed=seed, options={"distractors": False, "demonstration": demonstration})
     for body in (*env.truth.object_ids.values(), *env.truth.fixture_ids, *env.truth.distractor_ids):
         p.removeBody(body, physicsClientId=env.world.client)
     centre = env.spec_robot.object_center
@@ -116,17 +116,18 @@ def _pinhole(K: np.ndarray) -> dict:
 
 
 def calibrate_in_sim(robot: str, realism: str = "realistic", seed: int = 0, n_poses: int = DEFAULT_POSES,
-                     board: CharucoBoard | None = None, remount: np.ndarray | None = None, **calibration_kwargs
-                     ) -> tuple[HandEyeResult, dict]:
+                     board: CharucoBoard | None = None, remount: np.ndarray | None = None,
+                     demonstration: bool = False, **calibration_kwargs) -> tuple[HandEyeResult, dict]:
     """Calibrate the `robot`'s camera in its cell under `realism` (`seed`: scene, light, noise and viewpoints), and
-    score the result against the truth: (result, scores). `remount`: put the camera back this far off its true
-    mount first (a mount other than the profile's one per robot).
+    score the result against the truth: (result, scores). The camera is on episode `seed`'s mount, or with
+    `demonstration` on the mount the demos were recorded with (the profile's re-mount not yet made). `remount`: put
+    the camera back this far off that mount first.
 
     The calibration sees only the Robot protocol and the meant board pose; the scores read the simulator's true
     mount and intrinsics (evaluation only) and set the nominal mount's error beside the calibrated one's.
     """
     board = board or CharucoBoard()
-    env, meant, true_board = calibration_scene(robot, realism, seed, board)
+    env, meant, true_board = calibration_scene(robot, realism, seed, board, demonstration)
     try:
         if remount is not None:
             env.robot.remount_camera(remount)

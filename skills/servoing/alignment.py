@@ -2,9 +2,12 @@
 
 Flow from the demo RGB to the live RGB is read at the demo mask's pixels, both sides are lifted to 3D with their
 own depth and intrinsics, and a rigid transform T = T_livecam_democam (live = T · demo) is fitted robustly. The
-camera must move to where the demo camera was, so the TCP goal is
+TCP must go where the demo's TCP was against the scene, so the TCP goal is
 
-    T_world_tcp_goal = T_world_tcp_live · T_tcp_cam · T · T_tcp_cam⁻¹.
+    T_world_tcp_goal = T_world_tcp_live · T_tcp_cam_live · T · T_tcp_cam_demo⁻¹,
+
+each side with the camera mount it was calibrated with. With one mount this returns the camera to the demo camera's
+pose; after a re-mount and a new hand-eye calibration it returns the tool, which is what the task needs.
 
 Yaw mode (the paper's simulation mode) fits only x, y, z and yaw in gravity-aligned frames, so the tool keeps
 pointing down and tilt noise cannot leak into the translation; 6-DoF mode fits the full transform.
@@ -128,7 +131,7 @@ class DemoView:
     mask: np.ndarray
     K: np.ndarray
     T_world_tcp: np.ndarray      # the demo's TCP pose there (only its orientation is used, for gravity)
-    T_tcp_cam: np.ndarray
+    T_tcp_cam: np.ndarray        # the camera mount the demo was recorded with (its calibration then)
     # Depth of the masked surface (metres) when the keyframe's own depth is missing or sparse: used where neither
     # view has depth at the mask (closer than the camera's minimum range), see `correspondence.planar_correspondences`.
     depth_prior: float | None = None
@@ -327,8 +330,7 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
         out = _failed(f"rigid fit failed: {fit.reason}", obs, len(corr), fit, timings)
         out.prior = prior_name
         return out
-    C = obs.T_tcp_cam
-    T_delta = C @ T_live_demo @ np.linalg.inv(C)           # TCP motion in the live TCP frame
+    T_delta = obs.T_tcp_cam @ T_live_demo @ np.linalg.inv(view.T_tcp_cam)   # TCP motion in the live TCP frame
     loss, dp, dr = tcp_motion_loss(T_delta, config.lever_arm)
     out = Alignment(True, "", T_live_demo, obs.T_world_tcp @ T_delta, loss, dp, dr, len(corr), fit, timings,
                     prior_name)

@@ -5,9 +5,11 @@ from rgbd_scene import SIZE, K, level_table, render
 from scipy.spatial.transform import Rotation
 
 from robots.errors import CompservoError
+from executive.evaluation.servo_check import keyframe_above_target
 from robots.protocol import Observation
 from robots.sim.scene_config import yaw_of
 from robots.sim.shapes import trapeze_outline
+from robots.sim.tasks import make_env
 from skills.servoing.alignment import AlignmentConfig, DemoView, align, clip_motion, servo_mask, tcp_motion_loss
 from skills.vision.flow import make_flow
 
@@ -39,6 +41,29 @@ def test_one_shot_estimate_is_accurate(keyframe_scene, mode, dxyz, dyaw):
     # The loss reflects the motion asked for (metres + 5 cm per radian).
     assert a.loss == pytest.approx(a.translation + 0.05 * a.rotation)
     assert a.translation > 0.005
+
+
+def test_each_side_is_aligned_with_its_own_camera_mount():
+    # The keyframe recorded with one mount, the camera then re-mounted 5 mm / 2 deg off and both mounts known (a
+    # calibration after each): the goal is the keyframe's TCP pose, not the pose that returns the camera.
+    env = make_env("shape_sort", "iiwa", realism="ideal")
+    try:
+        env.reset(seed=0)
+        view, T_kf = keyframe_above_target(env)
+        remount = np.eye(4)
+        remount[:3, :3] = Rotation.from_euler("xz", [1.0, 1.7], degrees=True).as_matrix()
+        remount[:3, 3] = [0.004, -0.003, 0.0]
+        env.robot.remount_camera(remount)
+        env.robot.move_to(offset_pose(T_kf, (0.004, -0.003, 0.002), 1.5))
+        told = align(view, env.robot.observe(), make_flow("dis"))
+        env.robot.use_camera_calibration(env.robot.realism.T_tcp_cam)
+        calibrated = align(view, env.robot.observe(), make_flow("dis"))
+        assert told.success and calibrated.success
+        assert _errors(told.T_world_tcp_goal, T_kf)[0] > 4.0          # the camera's goal: the tool off by the re-mount
+        dp, dyaw = _errors(calibrated.T_world_tcp_goal, T_kf)
+        assert dp < 1.0 and dyaw < 0.3, (dp, dyaw)
+    finally:
+        env.close()
 
 
 def test_yaw_mode_keeps_the_tool_pointing_down(keyframe_scene):

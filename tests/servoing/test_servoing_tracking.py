@@ -199,6 +199,23 @@ def test_short_servo_check_converges_precisely():
 
 
 @pytest.mark.slow
+def test_a_calibrated_servo_check_returns_the_tool_after_a_remount():
+    # A 4 mm / 1.5 deg re-mount between keyframe and servo: the camera servo returns the camera, so the tool ends
+    # about the re-mount's offset away; calibrating both mounts (as a lab does after putting a camera back) and
+    # aligning each side with its own mount returns the tool.
+    cfg = dict(trials=2, seed=1, remount_mm=4.0, remount_deg=1.5)
+    plain = servo_check("iiwa", ServoCheckConfig(**cfg))
+    calibrated = servo_check("iiwa", ServoCheckConfig(**cfg, calibrate=True))
+    assert plain["converged_rate"] == calibrated["converged_rate"] == 1.0
+    assert plain["remount_tcp_offset_mm"] > 4.0
+    assert plain["median_position_error_mm"] > 4.0
+    assert calibrated["median_position_error_mm"] < 1.0 and calibrated["median_yaw_error_deg"] < 0.3
+    assert not plain["calibrated"] and plain["calibration_error"] is None
+    for side in ("keyframe", "episode"):
+        assert calibrated["calibration_error"][side]["position_error_mm"] < 1.0
+
+
+@pytest.mark.slow
 def test_replaying_a_demo_on_a_nearby_scene_sorts_the_shape():
     env = make_env("shape_sort", "iiwa")
     try:
