@@ -4,8 +4,8 @@ import pytest
 from rgbd_scene import SIZE, K, level_table, render
 from scipy.spatial.transform import Rotation
 
-from robots.errors import CompservoError
 from executive.evaluation.servo_check import keyframe_above_target
+from robots.errors import CompservoError
 from robots.protocol import Observation
 from robots.sim.scene_config import yaw_of
 from robots.sim.shapes import trapeze_outline
