@@ -4,8 +4,9 @@ A profile (`robots/data/realism/NAME.yaml`, or a user's file) says how the wrist
 how the scene is lit, how far the camera's true mount and intrinsics are from the nominal calibration, how the
 arm lands, and what the scene looks like. `Realism(profile, robot, seed)` draws one episode's values from it and is
 the one place that applies them: the sim arm renders through it and moves through it, the scene builds its table,
-objects and distractors from it. The skills never see it: observations carry the nominal calibration, and its draws
-go into the episode's JSON as evaluation truth only.
+objects and distractors from it. The skills never see it: observations carry the nominal calibration (or one a hand-eye
+calibration measured, `SimRobot.use_camera_calibration`), and its draws go into the episode's JSON as evaluation
+truth only.
 """
 from __future__ import annotations
 
