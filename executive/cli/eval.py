@@ -173,7 +173,7 @@ def cmd_servo_check(args) -> int:
              f"{args.trials} trials within {args.iterations} iterations (median {res['median_iterations']})",
              f"  final error: median {res['median_position_error_mm']:.3f} mm / {res['median_yaw_error_deg']:.3f} deg, "
              f"95th {res['p95_position_error_mm']:.3f} mm / {res['p95_yaw_error_deg']:.3f} deg",
-             f"  against the keyframe's view (the re-mounted camera's goal, the re-mount moves the tool "
+             f"  against the keyframe's view (where a camera servo stops; the re-mount moves the tool "
              f"{res['remount_tcp_offset_mm']:.2f} mm / {res['remount_tcp_offset_deg']:.2f} deg): median "
              f"{res['median_view_position_error_mm']:.3f} mm / {res['median_view_yaw_error_deg']:.3f} deg",
              f"  first estimate: median {res['first_estimate_median_position_error_mm']:.3f} mm / "

@@ -97,10 +97,10 @@ def keyframe_above_target(env) -> tuple[DemoView, np.ndarray]:
     return view, T_kf
 
 
-def _calibrations(robot: str, cfg: ServoCheckConfig) -> tuple[np.ndarray, np.ndarray, dict]:
-    """The keyframe's and the re-mounted camera's mounts as a hand-eye calibration finds them in the check's world,
-    and their errors against the true mounts (evaluation only)."""
-    extra = remount_offset(cfg.remount_mm, cfg.remount_deg) if cfg.remount_mm or cfg.remount_deg else None
+def _calibrations(robot: str, cfg: ServoCheckConfig, extra: np.ndarray | None
+                  ) -> tuple[np.ndarray, np.ndarray, dict]:
+    """The keyframe's and the re-mounted camera's mounts (`extra`: the check's own re-mount) as a hand-eye
+    calibration finds them in the check's world, and their errors against the true mounts (evaluation only)."""
     demo, demo_scores = calibrate_in_sim(robot, cfg.realism, cfg.seed, demonstration=True)
     live, live_scores = calibrate_in_sim(robot, cfg.realism, cfg.seed, remount=extra)
     errors = {side: {k: round(scores[k], 4) for k in ("position_error_mm", "rotation_error_deg")}
@@ -110,7 +110,8 @@ def _calibrations(robot: str, cfg: ServoCheckConfig) -> tuple[np.ndarray, np.nda
 
 def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     t_start = time.perf_counter()
-    mount_demo, mount_live, calibration = _calibrations(robot, cfg) if cfg.calibrate else (None, None, None)
+    extra = remount_offset(cfg.remount_mm, cfg.remount_deg) if cfg.remount_mm or cfg.remount_deg else None
+    mount_demo, mount_live, calibration = _calibrations(robot, cfg, extra) if cfg.calibrate else (None, None, None)
     env = make_env("shape_sort", robot, realism=cfg.realism)
     # The oracle reads both camera poses from the simulator, so it is built per step below.
     flow = None if cfg.flow == "oracle" else make_flow(cfg.flow, **({"weights": cfg.raft_weights}
@@ -127,8 +128,8 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
         T_world_cam_kf = T_kf @ env.robot.realism.T_tcp_cam          # the keyframe's true camera pose
         # From here an episode: the profile's re-mount since the demo, then the check's own.
         env.realism.end_demonstration()
-        if cfg.remount_mm or cfg.remount_deg:
-            env.robot.remount_camera(remount_offset(cfg.remount_mm, cfg.remount_deg))
+        if extra is not None:
+            env.robot.remount_camera(extra)
         if cfg.relight:
             env.robot.realism.redraw_light(cfg.seed + 1)
         if mount_live is not None:
