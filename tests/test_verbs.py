@@ -58,7 +58,8 @@ CALLS = {
     "servo-check": (["servo-check", "--trials", "1", "--iterations", "5", "--calibrate", "--json"], 0,
                     {"converged_rate", "median_position_error_mm", "median_yaw_error_deg", "calibration_error",
                      "commit"}),
-    "bench servo": (["bench", "servo", "--trials", "1", "--preset", "fast", "--json"], 0, {"presets", "commit"}),
+    "bench servo": (["bench", "servo", "--trials", "1", "--preset", "fast", "--episodes", "1", "--episode-seed", "1001",
+                     "--json"], 0, {"presets", "episodes", "commit"}),
     "graph": (["graph", "{bank}", "--render", "{tmp}/graph.png", "--json"], 0, {"layers", "edges", "plan", "cache"}),
     "train-encoder": (["train-encoder", "{bank}", "--steps", "2", "--json"], 0, {"bank", "encoder"}),
     "bench selection": (["bench", "selection", "--bank", "{bank}", "--queries", "1", "--json"], 0,
@@ -120,6 +121,9 @@ def test_the_verb_runs(verb, bank, tmp_path, make_demo, capsys, monkeypatch):
         return
     payload = json.loads(out.strip().splitlines()[-1])
     assert keys <= set(payload), sorted(keys - set(payload))
+    if verb == "bench servo":       # the episode's servo steps were timed, one figure per step
+        e = payload["episodes"]
+        assert e["episodes"] == 1 and e["compute"]["n"] > 0 and e["compute"]["median_ms"] > 0, e
     if verb == "bench episode":     # every episode renders, steps, plans, servos and fits: none of these is 0 %
         assert all(payload["shares"][k] > 0 for k in ("render", "physics", "flow", "fit", "planning", "setup")), payload
         named = sum(v for k, v in payload["shares"].items() if k != "other")

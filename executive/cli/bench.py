@@ -11,6 +11,7 @@ from executive.evaluation.provenance import RESULTS_DIR
 from executive.evaluation.seeds import SELECTION_BENCH_QUERY_SEED
 from executive.evaluation.selection import bench_plan, bench_selection
 from robots.atomic import write_text_atomic
+from robots.errors import CompservoError
 
 
 def register(sub) -> None:
@@ -59,6 +60,9 @@ def register(sub) -> None:
     q.add_argument("--trials", type=int, default=10, help="servo runs per preset (default: 10)")
     q.add_argument("--seed", type=int, default=0)
     q.add_argument("--preset", default="all", help="DIS preset: ultrafast, fast, medium or all (default)")
+    q.add_argument("--episodes", type=int, default=5,
+                   help="also time every servo step of this many shape-sort episodes (default: 5; 0: none)")
+    q.add_argument("--episode-seed", type=int, default=1000, help="their first scene seed (default: 1000)")
 
 
 def cmd_bench_selection(args) -> int:
@@ -138,10 +142,14 @@ def cmd_bench_realism(args) -> int:
 
 def cmd_bench_servo(args) -> int:
     presets = DIS_PRESETS if args.preset == "all" else (args.preset,)
-    with progress(args.trials * len(presets), f"bench servo {args.robot}") as bar:
-        bar.unit = "trial"
-        res = bench_servo(args.robot, trials=args.trials, seed=args.seed, presets=presets, progress=bar)
-    lines = [f"servo step at {res['image']} on one thread, {res['machine']['cpu']} ({res['robot']}):"]
+    if args.episodes < 0:
+        raise CompservoError(f"--episodes must be >= 0, got {args.episodes}")
+    with progress(args.trials * len(presets) + args.episodes, f"bench servo {args.robot}") as bar:
+        bar.unit = "run"
+        res = bench_servo(args.robot, trials=args.trials, seed=args.seed, presets=presets, progress=bar,
+                          episodes=args.episodes, episode_seed=args.episode_seed)
+    lines = [f"servo step at {res['image']} on one thread, {res['machine']['cpu']} ({res['robot']}), from far "
+             f"starts (±4 cm, ±15°):"]
     for name, r in res["presets"].items():
         if "compute" not in r:          # no trial's first alignment succeeded: nothing was timed
             lines.append(f"  {name}: no servo step aligned in {args.trials} trial(s)")
@@ -154,5 +162,12 @@ def cmd_bench_servo(args) -> int:
                      f"near steps {near:.1f}, far steps {far:.1f}) "
                      f"= {parts}; render {r['render']['median_ms']:.1f}, physics {r['physics']['median_ms']:.1f} ms; "
                      f"{r['steps']} steps, {r['steps_with_prior']} needed a prior")
+    if "episodes" in res:
+        e = res["episodes"]
+        c = e["compute"]
+        lines.append(f"the servo steps of {e['episodes']} {e['tree']} episode(s) ({e['realism']}, {e['flow']}, "
+                     f"{e['successes']} succeeded): "
+                     + (f"compute median {c['median_ms']:.1f} ms (95th {c['p95_ms']:.1f}) over {c['n']} steps" if c
+                        else "no servo step"))
     emit(args, res, lines)
     return 0

@@ -1,11 +1,17 @@
 """The bench verbs' measurements: `bench servo`, `bench episode` (and what watching costs: --view) and `bench realism`.
 
-`bench servo`: where the time of one servo step goes, at 256×256 on one thread. A step is: render the wrist camera,
-compute flow from the demo keyframe, correspondences + rigid fit, IK and Ruckig smoothing of the goal, then the
-physics ticks that execute it. The servo-check scene is used: a keyframe above the target shape and starts at
-random offsets (±4 cm, ±15°) that the servo works back from, so the mix of far (prior needed) and close steps is
-that of a servo from such starts; "compute_near" and "compute_far" split the steps by whether plain flow
-sufficed. "compute" is flow + fit (+ prior) + IK + smoothing.
+`bench servo`: where the time of one servo step goes, at 256×256 on one thread, in two populations of steps.
+
+* Far starts, per DIS preset ("presets"): the servo-check scene, a keyframe above the target shape and starts at
+  random offsets (±4 cm, ±15°) that the servo works back from. A step is: render the wrist camera, compute flow
+  from the demo keyframe, correspondences + rigid fit, IK and Ruckig smoothing of the goal, then the physics ticks
+  that execute it; "compute" is flow + fit (+ prior) + IK + smoothing, and each part is timed. Every start is far,
+  so about half the steps (the first of each servo and some second ones) run the coarse priors: "compute_near" and
+  "compute_far" split the steps by whether plain flow sufficed.
+* Task steps ("episodes"): every servo iteration of shape-sort episodes (the shipped tree, the default DIS preset),
+  as `PartServo` times it: from the frame to the motion started (alignment, clip, IK, smoothing). The steps a task
+  takes: a servo keyframe is reached by feed-forward first, so a part's first alignment starts far and the next
+  ones near.
 """
 from __future__ import annotations
 
@@ -54,8 +60,9 @@ def _stats(xs: list[float]) -> dict:
 
 
 def bench_servo(robot: str = "iiwa", trials: int = 10, seed: int = 0, presets=DIS_PRESETS, iterations: int = 12,
-                progress=None) -> dict:
-    """Per-step timings per DIS preset; returns medians and 95th percentiles in milliseconds."""
+                progress=None, episodes: int = 0, episode_seed: int = 1000) -> dict:
+    """Per-step timings per DIS preset from far starts, and over the servo steps of `episodes` shape-sort
+    episodes (seeds from `episode_seed`); medians and 95th percentiles in milliseconds."""
     results = {"machine": machine(), **provenance(), "robot": robot, "image": "256x256", "threads": 1,
                "presets": {}}
     with single_thread():
@@ -65,7 +72,23 @@ def bench_servo(robot: str = "iiwa", trials: int = 10, seed: int = 0, presets=DI
                 results["presets"][preset] = _bench_preset(env, DISFlow(preset), trials, seed, iterations, progress)
             finally:
                 env.close()
+        if episodes:
+            results["episodes"] = _bench_task_steps(robot, episodes, episode_seed, progress)
     return results
+
+
+def _bench_task_steps(robot: str, episodes: int, seed: int, progress) -> dict:
+    from executive.evaluation.episode import EpisodeConfig, run_episode
+
+    steps, successes = [], []
+    for e in range(episodes):
+        r = run_episode(EpisodeConfig("shape_sort", robot=robot, seed=seed + e))
+        steps += [ms / 1e3 for part in r["parts"] for ms in part["servo_wall_ms"]]
+        successes.append(bool(r["success"]))
+        if progress is not None:
+            progress.update(1)
+    return {"tree": "shape_sort", "realism": DEFAULT_PROFILE, "flow": "dis " + DISFlow().preset, "episodes": episodes,
+            "first_seed": seed, "successes": int(sum(successes)), "compute": _stats(steps) if steps else None}
 
 
 def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) -> dict:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import cache, cached_property
+from functools import cache
 
 import cv2
 import numpy as np
@@ -30,9 +30,9 @@ from robots.errors import CompservoError
 from robots.protocol import Observation
 from robots.camera import CameraFrame
 from skills.vision.candidate_prior import candidate_prior
-from skills.vision.candidates import demo_object, object_coverage, objects_in_view
+from skills.servoing.demo_view import DemoView
+from skills.vision.candidates import object_coverage, objects_in_view
 from skills.vision.correspondence import correspondences, planar_correspondences
-from skills.vision.depth_masks import TableObjects
 from skills.vision.flow import FlowBackend
 from skills.vision.global_motion import SceneMotion, compose_flow, object_similarity
 from skills.vision.masks import mask_window
@@ -124,33 +124,6 @@ class AlignmentConfig:
 
 
 @dataclass
-class DemoView:
-    """What alignment needs of a demo keyframe."""
-    rgb: np.ndarray
-    depth: np.ndarray
-    mask: np.ndarray
-    K: np.ndarray
-    T_world_tcp: np.ndarray      # the demo's TCP pose there (only its orientation is used, for gravity)
-    T_tcp_cam: np.ndarray        # the camera mount the demo was recorded with (its calibration then)
-    # Depth of the masked surface (metres) when the keyframe's own depth is missing or sparse: used where neither
-    # view has depth at the mask (closer than the camera's minimum range), see `correspondence.planar_correspondences`.
-    depth_prior: float | None = None
-
-    @cached_property
-    def table_objects(self) -> TableObjects | None:
-        """What depth shows standing on the table in this view (None without enough depth), found once."""
-        return objects_in_view(CameraFrame(self.rgb, self.depth, self.K))
-
-    @cached_property
-    def object_height(self) -> float | None:
-        """How far the masked object stands above the table (metres; None without the depth to say)."""
-        objects = self.table_objects
-        f = None if objects is None else demo_object(CameraFrame(self.rgb, self.depth, self.K), self.mask,
-                                                     objects=objects)
-        return None if f is None else f.height_m
-
-
-@dataclass
 class Alignment:
     success: bool
     reason: str
@@ -179,14 +152,14 @@ def _failed(reason: str, obs: Observation, n: int, fit=None, timings=None) -> Al
                      fit, timings or {})
 
 
-def servo_mask(mask: np.ndarray, erosion_px: int, min_pixels: int) -> np.ndarray:
-    """The demo mask eroded by up to `erosion_px`, keeping at least `min_pixels` where the mask has them."""
-    m = mask.astype(np.uint8)
-    for r in range(erosion_px, 0, -1):
-        eroded = cv2.erode(m, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-        if int(eroded.sum()) >= min_pixels:
-            return eroded.astype(bool)
-    return mask.astype(bool)
+def prepare(view: DemoView, config: AlignmentConfig = AlignmentConfig()) -> DemoView:
+    """`view`, with what `align` reads of it derived now (its grey image, eroded mask, table objects and the
+    object's height), e.g. while the arm still moves towards the keyframe; `align` derives whatever is missing."""
+    _ = view.grey, view.object_height                # cached properties: reading them derives them
+    view.servo_mask(config.mask_erosion_px, config.min_mask_pixels)
+    if config.object_gate:
+        view.own_object_coverage(config.object_gate_min_depth)
+    return view
 
 
 def align(view: DemoView, obs: Observation, flow: FlowBackend, config: AlignmentConfig = AlignmentConfig(),
@@ -204,7 +177,7 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
                              f"same camera resolution")
     if not np.any(view.mask):
         return _failed("demo mask is empty", obs, 0)
-    mask = servo_mask(view.mask, config.mask_erosion_px, config.min_mask_pixels)
+    mask = view.servo_mask(config.mask_erosion_px, config.min_mask_pixels)
     attempts: list[Alignment] = []
     live_objects = cache(lambda: objects_in_view(CameraFrame(obs.rgb, obs.depth, obs.intrinsics)))
 
@@ -219,7 +192,7 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         attempts.append(attempt(None, "none"))
     prior_time = 0.0
     if config.prealign != "never" and not trusted():
-        g0, g1 = cv2.cvtColor(view.rgb, cv2.COLOR_RGB2GRAY), cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
+        g0, g1 = view.grey, cv2.cvtColor(obs.rgb, cv2.COLOR_RGB2GRAY)
         # When the ±30° object search fails, the demo object may lie at a very different yaw (a new part, hard
         # yaw range, few demos): the search over any yaw (~0.1 s) comes before the scene's motion, because the
         # scene prior aligns the table and the sorter, and the flow then fits the table texture where the shape
@@ -336,7 +309,7 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
                     prior_name)
     inl = fit.inliers
     out.pixel_pairs = (corr.demo_pixels[inl], corr.live_pixels[inl])
-    out.photometric = median_match_error(view.rgb, obs.rgb, *out.pixel_pairs)
+    out.photometric = median_match_error(view.grey, obs.rgb, *out.pixel_pairs)
     # Object priors matched the demo object's appearance already (NCC); the gate is for the flows that did not:
     # the plain attempt and the scene prior.
     if not prior_name.startswith("object") and out.photometric > config.max_photometric_error:
@@ -354,8 +327,7 @@ def _object_gate(a: Alignment, view: DemoView, obs: Observation, config: Alignme
         return a
     t0 = time.perf_counter()
     demo = view.table_objects
-    seen = demo is not None and (object_coverage(view.mask, demo, view.depth, config.object_gate_min_depth)
-                                 or 0.0) >= config.min_object_coverage
+    seen = (view.own_object_coverage(config.object_gate_min_depth) or 0.0) >= config.min_object_coverage
     seen = seen and (view.object_height or 0.0) >= config.object_gate_min_height
     live = live_objects() if seen else None
     # A plane's offset is the camera's height above it: over one level table it changes as the camera's height.

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,7 +29,8 @@ import numpy as np
 from robots.errors import CompservoError
 from robots.protocol import CONTROL_PERIOD_S, Robot, gripper_holding
 from skills.memory import Demonstration, Part
-from skills.servoing.alignment import Alignment, AlignmentConfig, DemoView, align, clip_motion
+from skills.servoing.alignment import Alignment, AlignmentConfig, align, clip_motion, prepare
+from skills.servoing.demo_view import DemoView
 from skills.vision.flow import FlowBackend
 
 log = logging.getLogger(__name__)
@@ -81,6 +83,7 @@ class PartResult:
     alignments: list[Alignment] = field(default_factory=list)
     keyframe: str = ""            # where the part ended (the failing keyframe on FAILURE)
     unreachable_feed_forward: list[str] = field(default_factory=list)   # servo keyframes aligned to without it
+    servo_wall_seconds: list[float] = field(default_factory=list)       # each servo iteration's compute
 
 
 def demo_view(demo: Demonstration, k: int) -> DemoView:
@@ -147,6 +150,9 @@ class PartServo:
         self._views: dict[int, DemoView] = {}                     # per keyframe: its depth prior is computed once
         self._then = None          # what to do once the running motion has finished (None: no motion running)
         self.unreachable_feed_forward: list[str] = []             # servo keyframes aligned to from where the arm was
+        # Per servo iteration, the wall time from the frame to the motion started (alignment, clip, IK, smoothing):
+        # what a step costs the controller, on whatever machine runs it.
+        self.servo_wall_seconds: list[float] = []
 
     # --- one tick ---------------------------------------------------------------------------------------------
     def step(self) -> StepReport:
@@ -188,6 +194,8 @@ class PartServo:
                 else:
                     started = self._dead_reckon(kf.rel_motion, linear=kf.kind == "skip")
                 if started is not None:
+                    if kf.kind == "servo":      # its demo-side work while the arm moves there, not in the servo loop
+                        self._view(self.k)
                     return started
                 if kf.kind == "skip":
                     return self._finish(Status.FAILURE, f"keyframe {kf.name}: recorded motion is not reachable")
@@ -216,9 +224,15 @@ class PartServo:
                                                     f"{self.stale_frames} ticks")
             return self._report(Status.RUNNING, reason="waiting for a new camera frame")
         self.stale_frames, self.last_capture = 0, obs.captured_at
-        if self.k not in self._views:
-            self._views[self.k] = demo_view(self.demo, self.k)
-        a = align(self._views[self.k], obs, self.flow, self.acfg)
+        t0 = time.perf_counter()
+        try:
+            return self._align_and_move(obs)
+        finally:
+            self.servo_wall_seconds.append(time.perf_counter() - t0)
+
+    def _align_and_move(self, obs) -> StepReport | None:
+        kf = self.demo.keyframes[self.k]
+        a = align(self._view(self.k), obs, self.flow, self.acfg)
         self.alignments.append(a)
         self.iteration += 1
         if not a.success:
@@ -246,6 +260,11 @@ class PartServo:
         return started
 
     # --- helpers --------------------------------------------------------------------------------------------
+    def _view(self, k: int) -> DemoView:
+        if k not in self._views:
+            self._views[k] = prepare(demo_view(self.demo, k), self.acfg)
+        return self._views[k]
+
     def _move(self, T_world_tcp: np.ndarray, then, linear: bool = False, loss: float = float("nan")
               ) -> StepReport | None:
         """Start a motion and run `then` once it has finished; None (nothing started) when it is not reachable."""
@@ -303,7 +322,7 @@ class PartServo:
         if report.status is Status.RUNNING:
             report = self._finish(Status.FAILURE, f"step limit {max_steps} reached")
         return PartResult(report.status, report.reason, self.steps, self.alignments, report.keyframe_name,
-                          list(self.unreachable_feed_forward))
+                          list(self.unreachable_feed_forward), list(self.servo_wall_seconds))
 
 
 def servo_part(robot: Robot, demo: Demonstration, part: Part, flow: FlowBackend,

@@ -113,6 +113,8 @@ class DISFlow:
     contrast_sigma: float = CONTRAST_SIGMA_PX
     name: str = field(default="dis", init=False)
     _dis: Any = field(default=None, init=False, repr=False, compare=False)
+    # The last demo image and its DIS input: a servo aligns many frames against one keyframe (or the same crop of it).
+    _demo_input: tuple = field(default=(None, None), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.preset not in _DIS_PRESETS:
@@ -123,10 +125,10 @@ class DISFlow:
 
     def flow(self, demo_rgb: np.ndarray, live_rgb: np.ndarray, prior: np.ndarray | None = None) -> np.ndarray:
         _check_pair(demo_rgb, live_rgb)
-        g0 = _to_grey_u8(demo_rgb, "demo")
-        g1 = _to_grey_u8(live_rgb, "live")
-        if self.contrast_sigma > 0:
-            g0, g1 = local_contrast(g0, self.contrast_sigma), local_contrast(g1, self.contrast_sigma)
+        key = (demo_rgb.shape, demo_rgb.dtype.str, demo_rgb.tobytes())
+        if self._demo_input[0] != key:
+            self._demo_input = (key, self._input(demo_rgb, "demo"))
+        g0, g1 = self._demo_input[1], self._input(live_rgb, "live")
         if prior is not None:
             # Flow to the live image warped back by the prior, then composed: DIS sees a small residual only.
             residual = self._dis.calc(g0, warp_back(g1, prior), None)
@@ -134,6 +136,10 @@ class DISFlow:
         # flow=None: DIS warm-starts from (and writes into) a passed-in flow; passing none keeps calls independent.
         out = self._dis.calc(g0, g1, None)
         return np.ascontiguousarray(out, dtype=np.float32)
+
+    def _input(self, image: np.ndarray, label: str) -> np.ndarray:
+        grey = _to_grey_u8(image, label)
+        return local_contrast(grey, self.contrast_sigma) if self.contrast_sigma > 0 else grey
 
 
 # ---------------------------------------------------------------------------------------------------------------

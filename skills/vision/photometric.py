@@ -74,8 +74,10 @@ def match_exposure(reference: np.ndarray, observed: np.ndarray) -> np.ndarray:
     return (gain * (ref - ref.mean()) + obs.mean()).astype(np.float32)
 
 
-def median_match_error(demo_rgb: np.ndarray, live_rgb: np.ndarray, demo_px: np.ndarray, live_px: np.ndarray) -> float:
+def median_match_error(demo_image: np.ndarray, live_image: np.ndarray, demo_px: np.ndarray,
+                       live_px: np.ndarray) -> float:
     """Median grey-level difference between matched pixels: do the flow's matches look like the demo object?
+    Either image may be RGB or already grey (a keyframe's grey is kept by the servo).
 
     The demo's grey levels are first brought to the live view's exposure (gain and offset): a demo taken under
     another light or exposure still looks like the object it is. The median over inliers is the statistic
@@ -83,7 +85,8 @@ def median_match_error(demo_rgb: np.ndarray, live_rgb: np.ndarray, demo_px: np.n
     """
     if len(demo_px) == 0:
         return float("inf")
-    demo_grey, live_grey = (cv2.cvtColor(img, cv2.COLOR_RGB2GRAY) for img in (demo_rgb, live_rgb))
+    demo_grey, live_grey = (img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
+                            for img in (demo_image, live_image))
     demo_values = sample_bilinear(demo_grey, demo_px)
     demo_values = match_exposure(demo_values, sample_bilinear(live_grey, live_px))
     return float(np.median(photometric_residuals(demo_values, live_grey, live_px)))

@@ -46,6 +46,7 @@ def test_budget_ends_a_stuck_keyframe_with_a_reason(demo_and_scene):
     assert result.status is Status.FAILURE
     assert "not converged in 3 iterations" in result.reason and "locate_high" in result.reason
     assert len(result.alignments) == 3
+    assert len(result.servo_wall_seconds) == 3 and all(t > 0 for t in result.servo_wall_seconds)   # one per iteration
 
 
 @contextlib.contextmanager
@@ -103,6 +104,7 @@ def test_a_frame_handed_out_twice_is_aligned_once_and_its_failure_counted_once(d
     assert result.status is Status.FAILURE and "alignment failed 2 times" in result.reason
     # Frame 1 failed, its second showing was skipped, frame 2 failed: two frames, two alignments, three observes.
     assert len(result.alignments) == 2 and robot.observed == 3
+    assert len(result.servo_wall_seconds) == 2        # a frame seen before is no servo iteration: not timed
 
 
 def test_a_camera_that_delivers_no_new_frame_fails_the_part_with_the_reason(demo_and_scene):

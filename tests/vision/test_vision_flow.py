@@ -113,6 +113,17 @@ def test_dis_is_stateless_between_calls():
     np.testing.assert_array_equal(first, DISFlow().flow(a, b))
 
 
+def test_the_kept_demo_input_follows_the_demo_image():
+    """DIS keeps the last demo image's input (a servo aligns many frames to one keyframe): a demo changed since,
+    even the same array changed in place, is normalised afresh."""
+    a = _textured(1)
+    live = np.roll(a, 2, axis=1)
+    dis = DISFlow()
+    dis.flow(a, live)
+    a[:] = _textured(5)
+    np.testing.assert_array_equal(dis.flow(a, live), DISFlow().flow(a, live))
+
+
 def test_dis_accepts_grey_images_and_matches_rgb_result():
     a = _textured(4)
     b = np.roll(a, 2, axis=1)
