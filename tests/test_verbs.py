@@ -124,6 +124,7 @@ def test_the_verb_runs(verb, bank, tmp_path, make_demo, capsys, monkeypatch):
     if verb == "bench servo":       # the episode's servo steps were timed, one figure per step
         e = payload["episodes"]
         assert e["episodes"] == 1 and e["compute"]["n"] > 0 and e["compute"]["median_ms"] > 0, e
+        assert sum(k["n"] for k in e["by_prior"].values()) == e["compute"]["n"], e
     if verb == "bench episode":     # every episode renders, steps, plans, servos and fits: none of these is 0 %
         assert all(payload["shares"][k] > 0 for k in ("render", "physics", "flow", "fit", "planning", "setup")), payload
         named = sum(v for k, v in payload["shares"].items() if k != "other")

@@ -169,5 +169,7 @@ def cmd_bench_servo(args) -> int:
                      f"{e['successes']} succeeded): "
                      + (f"compute median {c['median_ms']:.1f} ms (95th {c['p95_ms']:.1f}) over {c['n']} steps" if c
                         else "no servo step"))
+        for kind, k in e["by_prior"].items():
+            lines.append(f"  prior {kind}: {k['n']} steps, median {k['median_ms']:.1f} ms (95th {k['p95_ms']:.1f})")
     emit(args, res, lines)
     return 0

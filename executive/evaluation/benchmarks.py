@@ -83,12 +83,19 @@ def _bench_task_steps(robot: str, episodes: int, seed: int, progress) -> dict:
     steps, successes = [], []
     for e in range(episodes):
         r = run_episode(EpisodeConfig("shape_sort", robot=robot, seed=seed + e))
-        steps += [ms / 1e3 for part in r["parts"] for ms in part["servo_wall_ms"]]
+        steps += [step for part in r["parts"] for step in part["servo_steps"]]
         successes.append(bool(r["success"]))
         if progress is not None:
             progress.update(1)
+    # By the motion prior the step's alignment took ("none": plain flow; "+planar", "+refine" set aside): where the
+    # time of the slow steps goes.
+    kinds: dict[str, list[float]] = {}
+    for step in steps:
+        kinds.setdefault(step["prior"].split("+")[0], []).append(step["wall_ms"] / 1e3)
     return {"tree": "shape_sort", "realism": DEFAULT_PROFILE, "flow": "dis " + DISFlow().preset, "episodes": episodes,
-            "first_seed": seed, "successes": int(sum(successes)), "compute": _stats(steps) if steps else None}
+            "first_seed": seed, "successes": int(sum(successes)),
+            "compute": _stats([step["wall_ms"] / 1e3 for step in steps]) if steps else None,
+            "by_prior": {k: _stats(v) for k, v in sorted(kinds.items(), key=lambda kv: -len(kv[1]))}}
 
 
 def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) -> dict:

@@ -1,9 +1,10 @@
 """One episode of a task tree: reset the scene by seed, load the bank, tick the tree until it ends.
 
 The result is a JSON-ready dict: success, failure reason, ticks, sim and wall seconds, every plan and replan, each
-part's outcome, and success per stage (position / grasp / orientation / success, the paper's Table II), measured
-from simulator truth by `StageTracker` (evaluation only: the tree never sees it). Wall-clock figures are the only
-fields whose names contain "wall"; everything else is the same for the same seed.
+part's outcome (with each servo iteration's motion prior and compute, `servo_steps`), and success per stage
+(position / grasp / orientation / success, the paper's Table II), measured from simulator truth by `StageTracker`
+(evaluation only: the tree never sees it). Wall-clock figures are the only fields whose names contain "wall";
+everything else is the same for the same seed.
 """
 from __future__ import annotations
 

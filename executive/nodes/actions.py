@@ -160,9 +160,11 @@ class ServoPart(PortsMixin, py_trees.behaviour.Behaviour):
         outcome = {"node": self.name, "part": self.node.key, "skills": list(self.node.part.skills),
                    "layer": progress.layer, "steps": self.servo.steps, "ticks": self.ctx.tick - self.started_tick + 1,
                    "keyframe": report.keyframe_name}
-        # Each servo iteration's compute (alignment, clip, IK, smoothing) in ms; "wall": it is the machine's, not
-        # the episode's, so comparisons of results leave it out (executive/evaluation/episode.without_wall_times).
-        outcome["servo_wall_ms"] = [round(t * 1e3, 2) for t in self.servo.servo_wall_seconds]
+        # Each servo iteration: the motion prior its alignment took and its compute (alignment, clip, IK, smoothing)
+        # in ms, "wall": the machine's, not the episode's, so comparisons of results leave it out
+        # (executive/evaluation/episode.without_wall_times).
+        outcome["servo_steps"] = [{"prior": a.prior, "wall_ms": round(t * 1e3, 2)}
+                                  for a, t in zip(self.servo.alignments, self.servo.servo_wall_seconds)]
         if self.servo.unreachable_feed_forward:         # aligned to from where the arm was: worth a look
             outcome["unreachable_feed_forward"] = list(self.servo.unreachable_feed_forward)
         if report.status is ServoStatus.SUCCESS:
