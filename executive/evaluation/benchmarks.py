@@ -80,17 +80,14 @@ def bench_servo(robot: str = "iiwa", trials: int = 10, seed: int = 0, presets=DI
 def _bench_task_steps(robot: str, episodes: int, seed: int, progress) -> dict:
     from executive.evaluation.episode import EpisodeConfig, run_episode
 
-    steps, successes = [], []
+    steps, successes, kinds = [], [], {}
     for e in range(episodes):
         r = run_episode(EpisodeConfig("shape_sort", robot=robot, seed=seed + e))
         steps += [step for part in r["parts"] for step in part["servo_steps"]]
         successes.append(bool(r["success"]))
         if progress is not None:
             progress.update(1)
-    # By the motion prior the step's alignment took ("none": plain flow; "+planar", "+refine" set aside): where the
-    # time of the slow steps goes.
-    kinds: dict[str, list[float]] = {}
-    for step in steps:
+    for step in steps:    # by the motion prior the alignment took ("+planar", "+refine" set aside)
         kinds.setdefault(step["prior"].split("+")[0], []).append(step["wall_ms"] / 1e3)
     return {"tree": "shape_sort", "realism": DEFAULT_PROFILE, "flow": "dis " + DISFlow().preset, "episodes": episodes,
             "first_seed": seed, "successes": int(sum(successes)),
