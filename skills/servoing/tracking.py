@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from robots.errors import CompservoError
-from robots.protocol import CONTROL_PERIOD_S, Robot, gripper_holding
+from robots.protocol import CONTROL_PERIOD_S, Observation, Robot, gripper_holding
 from skills.memory import Demonstration, Part
 from skills.servoing.alignment import Alignment, AlignmentConfig, align, clip_motion, prepare
 from skills.servoing.demo_view import DemoView
@@ -230,7 +230,7 @@ class PartServo:
         finally:
             self.servo_wall_seconds.append(time.perf_counter() - t0)
 
-    def _align_and_move(self, obs) -> StepReport | None:
+    def _align_and_move(self, obs: Observation) -> StepReport | None:
         kf = self.demo.keyframes[self.k]
         a = align(self._view(self.k), obs, self.flow, self.acfg)
         self.alignments.append(a)
