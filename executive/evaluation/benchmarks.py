@@ -30,7 +30,7 @@ from robots.sim.tasks import make_env
 from robots.smoothing import plan_joint_move
 from skills.servoing.alignment import AlignmentConfig, align, clip_motion
 from skills.servoing.tracking import TrackingConfig
-from skills.vision.flow import DISFlow
+from skills.vision.flow import DEFAULT_DIS_PRESET, DISFlow
 
 
 DIS_PRESETS = ("ultrafast", "fast", "medium")
@@ -89,7 +89,7 @@ def _bench_task_steps(robot: str, episodes: int, seed: int, progress) -> dict:
             progress.update(1)
     for step in steps:    # by the motion prior the alignment took ("+planar", "+refine" set aside)
         kinds.setdefault(step["prior"].split("+")[0], []).append(step["wall_ms"] / 1e3)
-    return {"tree": "shape_sort", "realism": DEFAULT_PROFILE, "flow": "dis " + DISFlow().preset, "episodes": episodes,
+    return {"tree": "shape_sort", "realism": DEFAULT_PROFILE, "flow": "dis " + DEFAULT_DIS_PRESET, "episodes": episodes,
             "first_seed": seed, "successes": int(sum(successes)),
             "compute": _stats([step["wall_ms"] / 1e3 for step in steps]) if steps else None,
             "by_prior": {k: _stats(v) for k, v in sorted(kinds.items(), key=lambda kv: -len(kv[1]))}}
