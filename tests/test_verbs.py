@@ -55,11 +55,11 @@ CALLS = {
     "bank mask": (["bank", "mask", "{bank}", "--demo", "demo_0000", "--sheet", "{tmp}/sheet.png", "--json"], 0,
                   {"bank", "demo", "sheet"}),
     "expert": (["expert", "shape_sort", "--episodes", "1", "--json"], 0, {"success_rate", "failures"}),
-    "servo-check": (["servo-check", "--trials", "1", "--iterations", "5", "--calibrate", "--json"], 0,
-                    {"converged_rate", "median_position_error_mm", "median_yaw_error_deg", "calibration_error",
-                     "commit"}),
+    "servo-check": (["servo-check", "--trials", "1", "--iterations", "5", "--calibrate", "--search", "tracking",
+                     "--json"], 0, {"converged_rate", "median_position_error_mm", "median_yaw_error_deg",
+                                    "calibration_error", "search", "commit"}),
     "bench servo": (["bench", "servo", "--trials", "1", "--preset", "fast", "--episodes", "1", "--episode-seed", "1001",
-                     "--json"], 0, {"presets", "episodes", "commit"}),
+                     "--search", "tracking", "--json"], 0, {"presets", "episodes", "search", "commit"}),
     "graph": (["graph", "{bank}", "--render", "{tmp}/graph.png", "--json"], 0, {"layers", "edges", "plan", "cache"}),
     "train-encoder": (["train-encoder", "{bank}", "--steps", "2", "--json"], 0, {"bank", "encoder"}),
     "bench selection": (["bench", "selection", "--bank", "{bank}", "--queries", "1", "--json"], 0,
@@ -125,6 +125,9 @@ def test_the_verb_runs(verb, bank, tmp_path, make_demo, capsys, monkeypatch):
         e = payload["episodes"]
         assert e["episodes"] == 1 and e["compute"]["n"] > 0 and e["compute"]["median_ms"] > 0, e
         assert sum(k["n"] for k in e["by_prior"].values()) == e["compute"]["n"], e
+        assert payload["search"] == "tracking" and "warm" in e["by_prior"], e   # later frames start from the last fit
+    if verb == "servo-check":
+        assert payload["search"] == "tracking", payload
     if verb == "bench episode":     # every episode renders, steps, plans, servos and fits: none of these is 0 %
         assert all(payload["shares"][k] > 0 for k in ("render", "physics", "flow", "fit", "planning", "setup")), payload
         named = sum(v for k, v in payload["shares"].items() if k != "other")

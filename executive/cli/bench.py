@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from executive.cli.common import add_robot, add_world, checked_realism, emit, progress, verb, write_rows
+from executive.cli.common import add_robot, add_search, add_world, checked_realism, emit, progress, verb, write_rows
 from executive.evaluation.benchmarks import (DIS_PRESETS, REALISM_FACTORS, bench_episode, bench_realism, bench_servo,
                                              bench_watch, plot_realism)
 from executive.evaluation.provenance import RESULTS_DIR
@@ -63,6 +63,7 @@ def register(sub) -> None:
     q.add_argument("--episodes", type=int, default=5,
                    help="also time every servo step of this many shape-sort episodes (default: 5; 0: none)")
     q.add_argument("--episode-seed", type=int, default=1000, help="their first scene seed (default: 1000)")
+    add_search(q)
 
 
 def cmd_bench_selection(args) -> int:
@@ -147,7 +148,7 @@ def cmd_bench_servo(args) -> int:
     with progress(args.trials * len(presets) + args.episodes, f"bench servo {args.robot}") as bar:
         bar.unit = "run"
         res = bench_servo(args.robot, trials=args.trials, seed=args.seed, presets=presets, progress=bar,
-                          episodes=args.episodes, episode_seed=args.episode_seed)
+                          episodes=args.episodes, episode_seed=args.episode_seed, search=args.search)
     lines = [f"servo step at {res['image']} on one thread, {res['machine']['cpu']} ({res['robot']}), from far "
              f"starts (±4 cm, ±15°):"]
     for name, r in res["presets"].items():

@@ -133,6 +133,14 @@ def add_world(p):
                         f"(default: {DEFAULT_PROFILE}; see `compservo realism show NAME`)")
 
 
+def add_search(p):
+    from skills.servoing.alignment import SEARCH_MODES, AlignmentConfig
+
+    p.add_argument("--search", default=AlignmentConfig.search, choices=SEARCH_MODES,
+                   help="the alignment's prior search: exhaustive (each frame afresh) or tracking (each frame from "
+                        f"the last fit and the arm's motion; see docs/REALISM.md) (default: {AlignmentConfig.search})")
+
+
 def add_scene(p):
     p.add_argument("task", help=f"task scene: {' or '.join(TASKS)}")
     add_robot(p)

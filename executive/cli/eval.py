@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import time
 
-from executive.cli.common import (add_robot, add_scene, add_world, check_task, checked_realism, csv_list, emit,
-                                  objects_scene, progress, scene_kwargs, verb, write_rows)
+from executive.cli.common import (add_robot, add_scene, add_search, add_world, check_task, checked_realism, csv_list,
+                                  emit, objects_scene, progress, scene_kwargs, verb, write_rows)
 from executive.evaluation.banks import eval_bank, multi_object_eval_bank
 from executive.evaluation.faults import FAULT_HELP, parse_fault
 from executive.evaluation.presets import EPISODES, grid, result_path, run_preset
@@ -80,6 +80,7 @@ def register(sub) -> None:
     p.add_argument("--calibrate", action="store_true",
                    help="hand-eye calibrate the camera (as `compservo calibrate`) on the keyframe's mount and again "
                         "after the profile's re-mount, so that the servo returns the tool rather than the camera")
+    add_search(p)
     add_world(p)
 
 
@@ -163,7 +164,7 @@ def cmd_servo_check(args) -> int:
         raise CompservoError(f"unknown mode '{args.mode}'; choose one of: yaw, 6dof")
     cfg = ServoCheckConfig(trials=args.trials, seed=args.seed, flow=args.flow, mode=args.mode,
                            iterations=args.iterations, raft_weights=args.raft_weights, realism=checked_realism(args),
-                           calibrate=args.calibrate)
+                           calibrate=args.calibrate, search=args.search)
     with progress(args.trials, f"servo-check {args.robot}") as bar:
         bar.unit = "trial"
         res = servo_check(args.robot, cfg, progress=bar)

@@ -5,9 +5,8 @@
 * Far starts, per DIS preset ("presets"): the servo-check scene, a keyframe above the target shape and starts at
   random offsets (±4 cm, ±15°) that the servo works back from. A step is: render the wrist camera, compute flow
   from the demo keyframe, correspondences + rigid fit, IK and Ruckig smoothing of the goal, then the physics ticks
-  that execute it; "compute" is flow + fit (+ prior) + IK + smoothing, and each part is timed. Every start is far,
-  so about half the steps (the first of each servo and some second ones) run the coarse priors: "compute_near" and
-  "compute_far" split the steps by whether plain flow sufficed.
+  that execute it; "compute" is flow + fit (+ prior) + IK + smoothing, each part timed. "compute_near" and
+  "compute_far" split the steps by whether the plain (or warm-started) flow sufficed or a coarse prior ran.
 * Task steps ("episodes"): every servo iteration of shape-sort episodes (the shipped tree, the default DIS preset),
   as `PartServo` times it: from the frame to the motion started (alignment, clip, IK, smoothing). The steps a task
   takes: a servo keyframe is reached by feed-forward first, so a part's first alignment starts far and the next
@@ -32,7 +31,6 @@ from skills.servoing.alignment import AlignmentConfig, align, clip_motion
 from skills.servoing.tracking import TrackingConfig
 from skills.vision.flow import DEFAULT_DIS_PRESET, DISFlow
 
-
 DIS_PRESETS = ("ultrafast", "fast", "medium")
 
 
@@ -55,34 +53,35 @@ def single_thread():
 
 def _stats(xs: list[float]) -> dict:
     a = np.asarray(xs) * 1e3
-    return {"median_ms": round(float(np.median(a)), 3), "p95_ms": round(float(np.percentile(a, 95)), 3),
-            "n": int(a.size)}
+    return {"median_ms": round(float(np.median(a)), 3), "p95_ms": round(float(np.percentile(a, 95)), 3), "n": a.size}
 
 
 def bench_servo(robot: str = "iiwa", trials: int = 10, seed: int = 0, presets=DIS_PRESETS, iterations: int = 12,
-                progress=None, episodes: int = 0, episode_seed: int = 1000) -> dict:
-    """Per-step timings per DIS preset from far starts, and over the servo steps of `episodes` shape-sort
-    episodes (seeds from `episode_seed`); medians and 95th percentiles in milliseconds."""
+                progress=None, episodes: int = 0, episode_seed: int = 1000,
+                search: str = AlignmentConfig.search) -> dict:
+    """Per-step timings per DIS preset from far starts, and over the servo steps of `episodes` shape-sort episodes
+    (seeds from `episode_seed`), with the alignment's prior `search`; medians and 95th percentiles in ms."""
     results = {"machine": machine(), **provenance(), "robot": robot, "image": "256x256", "threads": 1,
-               "presets": {}}
+               "search": search, "presets": {}}
     with single_thread():
         for preset in presets:
             env = make_env("shape_sort", robot)
             try:
-                results["presets"][preset] = _bench_preset(env, DISFlow(preset), trials, seed, iterations, progress)
+                results["presets"][preset] = _bench_preset(env, DISFlow(preset), trials, seed, iterations, progress,
+                                                              AlignmentConfig(search=search))
             finally:
                 env.close()
         if episodes:
-            results["episodes"] = _bench_task_steps(robot, episodes, episode_seed, progress)
+            results["episodes"] = _bench_task_steps(robot, episodes, episode_seed, progress, search)
     return results
 
 
-def _bench_task_steps(robot: str, episodes: int, seed: int, progress) -> dict:
+def _bench_task_steps(robot: str, episodes: int, seed: int, progress, search: str) -> dict:
     from executive.evaluation.episode import EpisodeConfig, run_episode
 
     steps, successes, kinds = [], [], {}
     for e in range(episodes):
-        r = run_episode(EpisodeConfig("shape_sort", robot=robot, seed=seed + e))
+        r = run_episode(EpisodeConfig("shape_sort", robot=robot, seed=seed + e, alignment={"search": search}))
         steps += [step for part in r["parts"] for step in part["servo_steps"]]
         successes.append(bool(r["success"]))
         if progress is not None:
@@ -95,8 +94,8 @@ def _bench_task_steps(robot: str, episodes: int, seed: int, progress) -> dict:
             "by_prior": {k: _stats(v) for k, v in sorted(kinds.items(), key=lambda kv: -len(kv[1]))}}
 
 
-def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) -> dict:
-    acfg, tcfg = AlignmentConfig(), TrackingConfig()
+def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress, acfg: AlignmentConfig) -> dict:
+    tcfg = TrackingConfig()
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     robot = env.robot
@@ -109,11 +108,12 @@ def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) 
         start[:3, 3] += rng.uniform(-1, 1, 3) * 0.04
         start[:3, :3] = Rotation.from_euler("z", rng.uniform(-1, 1) * np.deg2rad(15)).as_matrix() @ T_kf[:3, :3]
         robot.move_to(start)
+        previous = None
         for _ in range(iterations):
             t0 = time.perf_counter()
             obs = robot.observe()
             t1 = time.perf_counter()
-            a = align(view, obs, flow, acfg)
+            a = previous = align(view, obs, flow, acfg, previous=previous)
             if not a.success:
                 break
             goal = clip_motion(obs.T_world_tcp, a.T_world_tcp_goal, tcfg.max_step_translation,
@@ -133,13 +133,13 @@ def _bench_preset(env, flow, trials: int, seed: int, iterations: int, progress) 
             t["flow"].append(a.timings.get("flow", 0.0))
             t["fit"].append(a.timings.get("fit", 0.0))
             t["prior"].append(a.timings.get("prior", 0.0))
-            priors += a.prior.split("+")[0] != "none"
+            # Near: the plain or warm-started flow sufficed. Far: it needed a coarse prior (first steps from far).
+            far = a.prior.split("+")[0] not in ("none", "warm")
+            priors += far
             t["ik"].append(t3 - t2)
             t["smoothing"].append(t4 - t3)
             t["physics"].append(t5 - t_moving)
             t["compute"].append((t2 - t1) + (t4 - t2))
-            # Near: plain flow sufficed. Far: the flow needed a coarse prior (first steps from a far start).
-            far = a.prior.split("+")[0] != "none"
             t["compute_far" if far else "compute_near"].append((t2 - t1) + (t4 - t2))
             if a.loss < tcfg.threshold:
                 break

@@ -62,6 +62,7 @@ class ServoCheckConfig:
     relight: bool = False
     # Hand-eye calibrate the keyframe's camera mount and the re-mounted one (see the module docstring).
     calibrate: bool = False
+    search: str = AlignmentConfig.search   # the alignment's prior search (AlignmentConfig.search)
 
 
 def _errors(T: np.ndarray, T_ref: np.ndarray) -> tuple[float, float]:
@@ -117,7 +118,7 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     # The oracle reads both camera poses from the simulator, so it is built per step below.
     flow = None if cfg.flow == "oracle" else make_flow(cfg.flow, **({"weights": cfg.raft_weights}
                                                                     if cfg.flow == "raft" else {}))
-    acfg = AlignmentConfig(mode=cfg.mode, seed=cfg.seed)
+    acfg = AlignmentConfig(mode=cfg.mode, seed=cfg.seed, search=cfg.search)
     tcfg = TrackingConfig()
     rng = np.random.default_rng(cfg.seed)
     trials = []
@@ -147,17 +148,18 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
             start[:3, 3] += offset[:3, 3]
             start[:3, :3] = offset[:3, :3] @ T_kf[:3, :3]
             env.robot.move_to(start)
-            first, converged, it = None, False, 0
+            first, converged, it, previous = None, False, 0, None
             for it in range(1, cfg.iterations + 1):
                 obs = env.robot.observe()
                 step_flow = flow or make_flow("oracle", demo_depth=view.depth, K_demo=view.K,
                                               T_world_cam_demo=T_kf @ view.T_tcp_cam, K_live=obs.intrinsics,
                                               T_world_cam_live=obs.T_world_cam)
-                a = align(view, obs, step_flow, acfg)
+                a = align(view, obs, step_flow, acfg, previous=previous)
                 if first is None:
                     first = _errors(a.T_world_tcp_goal, T_kf) if a.success else (float("inf"), float("inf"))
                 if not a.success:
                     continue
+                previous = a
                 if a.loss < cfg.threshold:
                     env.robot.move_to(a.T_world_tcp_goal)
                     converged = True
@@ -181,8 +183,8 @@ def servo_check(robot: str, cfg: ServoCheckConfig, progress=None) -> dict:
     def p95(key, rows):
         return float(np.percentile([t[key] for t in rows], 95)) if rows else float("nan")
     return {
-        "robot": robot, "realism": str(cfg.realism), "flow": cfg.flow, "mode": cfg.mode, "trials": cfg.trials,
-        "seed": cfg.seed, "world": env.realism.truth(),
+        "robot": robot, "realism": str(cfg.realism), "flow": cfg.flow, "mode": cfg.mode, "search": cfg.search,
+        "trials": cfg.trials, "seed": cfg.seed, "world": env.realism.truth(),
         "converged_rate": len(conv) / len(trials),
         "median_position_error_mm": med("position_error_mm", conv), "p95_position_error_mm": p95("position_error_mm", conv),
         "median_yaw_error_deg": med("yaw_error_deg", conv), "p95_yaw_error_deg": p95("yaw_error_deg", conv),

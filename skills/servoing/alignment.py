@@ -31,16 +31,20 @@ from robots.protocol import Observation
 from robots.camera import CameraFrame
 from skills.vision.candidate_prior import candidate_prior
 from skills.servoing.demo_view import DemoView
-from skills.vision.candidates import object_coverage, objects_in_view
+from skills.servoing.object_gate import aligned_coverage
+from skills.vision.candidates import objects_in_view
 from skills.vision.correspondence import correspondences, planar_correspondences
 from skills.vision.flow import FlowBackend
-from skills.vision.global_motion import SceneMotion, compose_flow, object_similarity
+from skills.servoing.warm_start import follows, predicted_transform, turn_beyond_deg
+from skills.vision.global_motion import (SceneMotion, compose_flow, object_similarity, predicted_similarity,
+                                         warp_back)
 from skills.vision.masks import mask_window
 from skills.vision.photometric import median_match_error
 from skills.vision.rigid import RigidFit, ransac_rigid, ransac_yaw
 
 ALIGNMENT_MODES = ("yaw", "6dof")
 PREALIGN_MODES = ("never", "on_failure", "always")
+SEARCH_MODES = ("exhaustive", "tracking")
 
 
 # The any-yaw object search also tries the object 12% smaller and larger: a new part's first keyframe is often
@@ -111,12 +115,21 @@ class AlignmentConfig:
     # and this holds its yaw too: the similarity's rotation inside a plain mask is no measurement
     # (skills/vision/correspondence.py: planar_correspondences). The yaw was set at the last keyframe with depth.
     hold_yaw_without_depth: bool = True
+    # "exhaustive": each frame afresh, from no motion, then each prior until a fit is trusted. "tracking": a frame
+    # starts where the last fit (`align`'s `previous`) and the arm's motion since put the object; a fit asking for
+    # over `accept_beyond` of TCP motion (the servo's step clip) is taken, as the arm moves only the clipped step
+    # before it looks again; prior attempts' flow runs on the mask's window; the second look for a rotation comes
+    # only when the flow turned the object over `refine_above_deg` beyond its prior.
+    search: str = "exhaustive"
+    accept_beyond: float = 0.03
 
     def __post_init__(self):
         if self.mode not in ALIGNMENT_MODES:
             raise CompservoError(f"unknown alignment mode '{self.mode}'; choose one of: {', '.join(ALIGNMENT_MODES)}")
         if self.prealign not in PREALIGN_MODES:
             raise CompservoError(f"unknown prealign mode '{self.prealign}'; choose one of: {', '.join(PREALIGN_MODES)}")
+        if self.search not in SEARCH_MODES:
+            raise CompservoError(f"unknown search mode '{self.search}'; choose one of: {', '.join(SEARCH_MODES)}")
         if not self.ransac_threshold > 0 or not self.lever_arm >= 0:
             raise CompservoError("ransac_threshold must be > 0 and lever_arm >= 0")
         if not (0 <= self.min_object_coverage <= 1 and 0 <= self.object_gate_min_depth <= 1):
@@ -139,6 +152,7 @@ class Alignment:
     pixel_pairs: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)  # inlier (demo, live) px
     photometric: float = float("nan")  # median grey-level difference of the inlier matches
     object_coverage: float | None = None  # share of the aligned demo mask on an object (None: the gate did not judge)
+    T_world_cam: np.ndarray | None = field(default=None, repr=False)  # the live camera pose it was computed from
 
 
 def tcp_motion_loss(T_delta: np.ndarray, lever_arm: float) -> tuple[float, float, float]:
@@ -163,13 +177,14 @@ def prepare(view: DemoView, config: AlignmentConfig = AlignmentConfig()) -> Demo
 
 
 def align(view: DemoView, obs: Observation, flow: FlowBackend, config: AlignmentConfig = AlignmentConfig(),
-          scene_motion: SceneMotion | None = None) -> Alignment:
+          scene_motion: SceneMotion | None = None, previous: Alignment | None = None) -> Alignment:
     """Estimate where the TCP must go for the live view to match the demo keyframe. Never moves anything.
 
     With prealign "on_failure", a fit that fails or is not clearly consistent (inlier ratio below
     `trusted_inlier_ratio`) is tried again with the flow started from a coarse motion prior: first the demo object
     matched into the live image (it may have moved against the table), then the whole scene's ORB similarity (the
-    camera moved far). The most consistent successful fit wins. Close-range servo steps pay nothing for this.
+    camera moved far). The most consistent successful fit wins. `previous`: the last successful alignment to the
+    same keyframe, which search "tracking" starts from.
     """
     if view.rgb.shape != obs.rgb.shape:
         raise CompservoError(f"demo image {view.rgb.shape[1]}x{view.rgb.shape[0]} and live image "
@@ -180,15 +195,29 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
     mask = view.servo_mask(config.mask_erosion_px, config.min_mask_pixels)
     attempts: list[Alignment] = []
     live_objects = cache(lambda: objects_in_view(CameraFrame(obs.rgb, obs.depth, obs.intrinsics)))
+    tracking, priors_of = config.search == "tracking", {}
 
     def attempt(prior: np.ndarray | None, name: str) -> Alignment:
-        return _object_gate(_align_once(view, mask, obs, flow, config, prior, name), view, obs, config, live_objects)
+        priors_of[name] = prior
+        a = _align_once(view, mask, obs, flow, config, prior, name)
+        if a.success and warm is not None and previous.object_coverage is not None and follows(a.T_live_demo, T_pred):
+            a.object_coverage = previous.object_coverage    # the object the gate judged last step, moved along
+            return a
+        return _object_gate(a, view, obs, config, live_objects)
 
     def trusted() -> bool:
         a = attempts[-1] if attempts else None
-        return a is not None and a.success and a.fit.inlier_ratio >= config.trusted_inlier_ratio
+        return a is not None and a.success and (a.fit.inlier_ratio >= config.trusted_inlier_ratio
+                                                or (tracking and a.translation > config.accept_beyond))
 
-    if config.prealign != "always":
+    T_pred = (predicted_transform(obs.T_world_cam, previous.T_world_cam, previous.T_live_demo)
+              if tracking and previous is not None and previous.success and previous.T_world_cam is not None else None)
+    warm = None if T_pred is None else predicted_similarity(view.depth, mask, view.K, obs.intrinsics, T_pred,
+                                                            view.depth_prior)
+    if warm is not None:
+        attempts.append(attempt(warm, "warm"))
+    # A fresh look where the warm start gave no trusted fit: a last fit that was wrong must not carry on.
+    if config.prealign != "always" and not trusted():
         attempts.append(attempt(None, "none"))
     prior_time = 0.0
     if config.prealign != "never" and not trusted():
@@ -200,11 +229,13 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         # Depth's candidates first: cheap (a few ms) and blind to texture, where the appearance priors see nothing
         # on a plain shape on a plain table.
         priors = [("candidate", lambda: _candidate_prior(view, obs, live_objects))] if config.candidate_prior else []
-        priors.append(("object", lambda: object_similarity(g0, view.mask, g1)))
-        if config.any_yaw_prior:
+        priors.append(("object", lambda: object_similarity(g0, view.mask, g1, around=warm)))
+        # Tracking from a last fit, the object cannot have turned far, nor the camera moved far, since.
+        if config.any_yaw_prior and warm is None:
             priors.append(("object-any-yaw", lambda: object_similarity(g0, view.mask, g1, max_angle_deg=180.0,
                                                                       scales=ANY_YAW_SCALES)))
-        priors.append(("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1)))
+        if warm is None:
+            priors.append(("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1)))
         outline = None
         for name, estimate in priors:
             t = time.perf_counter()
@@ -225,18 +256,26 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
     good = [a for a in attempts if a.success]
     out = max(good, key=lambda a: a.fit.inlier_ratio) if good else attempts[-1]
     if out.success and np.rad2deg(out.rotation) > config.refine_above_deg and out.pixel_pairs is not None:
-        S, _ = cv2.estimateAffinePartial2D(out.pixel_pairs[0].astype(np.float32),
-                                           out.pixel_pairs[1].astype(np.float32), method=cv2.LMEDS)
+        S = _pairs_similarity(out.pixel_pairs)
+        if S is not None and tracking and turn_beyond_deg(S, priors_of.get(out.prior)) <= config.refine_above_deg:
+            S = None                                 # the prior carried the rotation: DIS had little to turn
         if S is not None:
             refined = attempt(S, f"{out.prior}+refine")
             attempts.append(refined)
             if refined.success and refined.fit.inlier_ratio >= out.fit.inlier_ratio - 0.05:
                 out = refined
     out.timings = {k: sum(a.timings.get(k, 0.0) for a in attempts) for k in ("flow", "fit", "gate")}
-    out.timings["prior"] = prior_time
+    out.timings["prior"], out.T_world_cam = prior_time, obs.T_world_cam.copy()
     if len(attempts) > 1 and not out.success:
         out.reason = "; ".join(f"{a.prior} prior: {a.reason}" for a in attempts)
     return out
+
+
+def _pairs_similarity(pairs: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+    """The 2-D similarity through a fit's inlier pixel pairs, LMedS: least squares on all of them was pulled off by
+    the parts of a view at another depth (on a realistic servo-check start the refined fit kept 0.69 of its inliers
+    instead of 1.0)."""
+    return cv2.estimateAffinePartial2D(pairs[0].astype(np.float32), pairs[1].astype(np.float32), method=cv2.LMEDS)[0]
 
 
 def _candidate_prior(view: DemoView, obs: Observation, live_objects) -> np.ndarray | None:
@@ -246,16 +285,17 @@ def _candidate_prior(view: DemoView, obs: Observation, live_objects) -> np.ndarr
 
 
 def _cropped_flow(demo_rgb: np.ndarray, live_rgb: np.ndarray, mask: np.ndarray, flow: FlowBackend,
-                  margin: int) -> np.ndarray:
-    """Flow on the same window of both images (flow is unchanged by a common crop); NaN outside the window."""
+                  margin: int, prior: np.ndarray | None = None) -> np.ndarray:
+    """Flow on the same window of both images, NaN outside it (with a prior: of the live image warped back by it)."""
     h, w = mask.shape
     y0, y1, x0, x1 = mask_window(mask, margin)
     if (y1 - y0) * (x1 - x0) > 0.8 * h * w:
-        return flow.flow(demo_rgb, live_rgb)
+        return flow.flow(demo_rgb, live_rgb, prior=prior)
+    live = live_rgb if prior is None else warp_back(live_rgb, prior)
     out = np.full((h, w, 2), np.nan, dtype=np.float32)
     out[y0:y1, x0:x1] = flow.flow(np.ascontiguousarray(demo_rgb[y0:y1, x0:x1]),
-                                  np.ascontiguousarray(live_rgb[y0:y1, x0:x1]))
-    return out
+                                  np.ascontiguousarray(live[y0:y1, x0:x1]))
+    return out if prior is None else compose_flow(prior, out)
 
 
 def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBackend, config: AlignmentConfig,
@@ -263,8 +303,8 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
     t0 = time.perf_counter()
     if prior_name == "outline":                      # the prior's motion itself, no flow
         uv = compose_flow(prior, np.zeros(view.mask.shape + (2,), np.float32))
-    elif prior is None and config.flow_crop_margin > 0:
-        uv = _cropped_flow(view.rgb, obs.rgb, view.mask, flow, config.flow_crop_margin)
+    elif config.flow_crop_margin > 0 and (prior is None or config.search == "tracking"):
+        uv = _cropped_flow(view.rgb, obs.rgb, view.mask, flow, config.flow_crop_margin, prior)
     else:
         uv = flow.flow(view.rgb, obs.rgb, prior=prior)
     t1 = time.perf_counter()
@@ -326,19 +366,9 @@ def _object_gate(a: Alignment, view: DemoView, obs: Observation, config: Alignme
     if not (config.object_gate and a.success and a.pixel_pairs is not None and len(a.pixel_pairs[0]) >= 3):
         return a
     t0 = time.perf_counter()
-    demo = view.table_objects
-    seen = (view.own_object_coverage(config.object_gate_min_depth) or 0.0) >= config.min_object_coverage
-    seen = seen and (view.object_height or 0.0) >= config.object_gate_min_height
-    live = live_objects() if seen else None
-    # A plane's offset is the camera's height above it: over one level table it changes as the camera's height.
-    rise = obs.T_world_cam[2, 3] - (view.T_world_tcp @ view.T_tcp_cam)[2, 3]
-    if live is not None and abs(live.plane.offset - demo.plane.offset - rise) <= config.max_table_shift:
-        S, _ = cv2.estimateAffinePartial2D(a.pixel_pairs[0].astype(np.float32), a.pixel_pairs[1].astype(np.float32),
-                                           method=cv2.LMEDS)
-        if S is not None:
-            h, w = view.mask.shape
-            aligned = cv2.warpAffine(view.mask.astype(np.uint8), S, (w, h), flags=cv2.INTER_NEAREST).astype(bool)
-            a.object_coverage = object_coverage(aligned, live, obs.depth, config.object_gate_min_depth)
+    a.object_coverage = aligned_coverage(view, obs, lambda: _pairs_similarity(a.pixel_pairs), live_objects,
+                                         config.object_gate_min_depth, config.min_object_coverage,
+                                         config.object_gate_min_height, config.max_table_shift)
     a.timings["gate"] = time.perf_counter() - t0
     if a.object_coverage is None or a.object_coverage >= config.min_object_coverage:
         return a

@@ -145,6 +145,7 @@ class PartServo:
         self.last_capture = float("-inf")   # capture time of the last frame aligned
         self.steps = 0
         self.alignments: list[Alignment] = []
+        self.previous: Alignment | None = None   # the last successful alignment to this keyframe (search "tracking")
         self.done: StepReport | None = None
         self.reference = demo.keyframes[part.start].mask_label   # what the last servoed keyframe was aligned to
         self._views: dict[int, DemoView] = {}                     # per keyframe: its depth prior is computed once
@@ -153,6 +154,8 @@ class PartServo:
         # Per servo iteration, the wall time from the frame to the motion started (alignment, clip, IK, smoothing):
         # what a step costs the controller, on whatever machine runs it.
         self.servo_wall_seconds: list[float] = []
+        if demo.keyframes[part.start].kind == "servo":   # its demo-side work before the first frame, not in a step
+            self._view(part.start)
 
     # --- one tick ---------------------------------------------------------------------------------------------
     def step(self) -> StepReport:
@@ -188,6 +191,7 @@ class PartServo:
             self.entered = True
             self.iteration = 0
             self.fit_failures = 0
+            self.previous = None
             if self.k != self.part.start and (kf.kind == "skip" or self.tcfg.feed_forward):
                 if kf.kind == "servo" and kf.mask_label != self.reference:
                     started = self._move(self.demo.tcp_poses[kf.frame], self._arrived)
@@ -232,7 +236,7 @@ class PartServo:
 
     def _align_and_move(self, obs: Observation) -> StepReport | None:
         kf = self.demo.keyframes[self.k]
-        a = align(self._view(self.k), obs, self.flow, self.acfg)
+        a = align(self._view(self.k), obs, self.flow, self.acfg, previous=self.previous)
         self.alignments.append(a)
         self.iteration += 1
         if not a.success:
@@ -241,7 +245,7 @@ class PartServo:
                 return self._finish(Status.FAILURE, f"keyframe {kf.name}: alignment failed "
                                                     f"{self.fit_failures} times in a row ({a.reason})")
             return self._report(Status.RUNNING, reason=a.reason)
-        self.fit_failures = 0
+        self.fit_failures, self.previous = 0, a
         threshold = self.tcfg.threshold_at(self.iteration)
         if a.loss < threshold:
             if self.tcfg.final_correction:

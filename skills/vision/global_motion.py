@@ -9,6 +9,9 @@ nor an object that moved against its background. Two cheap estimates give it a s
 * `scene_similarity`: ORB features over the whole image and a RANSAC similarity: the camera's own motion,
   scale included (ORB, 500 features: 6.5 ms per pair here, against 21 ms for SIFT with the same result on the
   ±4 cm / ±15° servo check).
+* `predicted_similarity`: where a predicted camera motion (the last fit carried along by the arm's own motion since,
+  from kinematics) puts the demo's masked surface in the live image: a servo's next frame starts where the last one
+  ended, so DIS is left the small residual only.
 * `ObjectFeatureMotion`: SIFT inside the demo's mask against the whole live image and a RANSAC similarity: the
   object's own motion at any angle, from features that can be computed once per frame and matched against many
   (the similarity FS scores one live view against every demo start with it).
@@ -20,6 +23,8 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
+from robots.camera import backproject, project
 
 _MIN_ORB_INLIERS = 8
 _MIN_NCC = 0.5
@@ -40,6 +45,44 @@ def warp_back(live: np.ndarray, S: np.ndarray) -> np.ndarray:
     h, w = live.shape[:2]
     return cv2.warpAffine(live, S, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_REPLICATE)
+
+
+def predicted_similarity(depth: np.ndarray, mask: np.ndarray, K_demo: np.ndarray, K_live: np.ndarray,
+                         T_live_demo: np.ndarray, depth_prior: float | None = None,
+                         samples: int = 256) -> np.ndarray | None:
+    """The 2-D similarity live ≈ S · demo that the camera transform T_live_demo (live = T · demo) gives the masked
+    surface: up to `samples` of its pixels, lifted with the demo's depth (at `depth_prior` where it has none),
+    moved by T and projected into the live view, fitted by least squares. None when too few pixels can be lifted or
+    they fall behind the live camera."""
+    vs, us = np.nonzero(mask)
+    if len(us) < 3:
+        return None
+    pick = np.linspace(0, len(us) - 1, min(samples, len(us))).astype(int)   # spread over the mask, no draws
+    us, vs = us[pick], vs[pick]
+    z = depth[vs, us].astype(np.float64)
+    missing = ~(np.isfinite(z) & (z > 0))
+    if missing.any():
+        if depth_prior is None:
+            us, vs, z = us[~missing], vs[~missing], z[~missing]
+        else:
+            z[missing] = depth_prior
+    if len(z) < 3:
+        return None
+    live = backproject(us, vs, z, K_demo) @ T_live_demo[:3, :3].T + T_live_demo[:3, 3]
+    if np.any(live[:, 2] <= 1e-6):
+        return None
+    return fit_similarity(np.stack([us, vs], axis=1), project(live, K_live))
+
+
+def fit_similarity(demo_px: np.ndarray, live_px: np.ndarray) -> np.ndarray:
+    """The least-squares 2-D similarity live ≈ S · demo through matched pixels (N, 2), N ≥ 2: in complex form
+    l = a·d + b with a = scale·e^(i·angle), closed form, no outlier rejection."""
+    d = demo_px[:, 0] + 1j * demo_px[:, 1]
+    l_ = live_px[:, 0] + 1j * live_px[:, 1]
+    dc, lc = d - d.mean(), l_ - l_.mean()
+    a = np.vdot(dc, lc) / max(float(np.vdot(dc, dc).real), 1e-12)
+    b = l_.mean() - a * d.mean()
+    return np.array([[a.real, -a.imag, b.real], [a.imag, a.real, b.imag]])
 
 
 class SceneMotion:
@@ -179,13 +222,15 @@ def _best_match(live: np.ndarray, templ: np.ndarray, tmask: np.ndarray, angles,
 
 
 def object_similarity(demo_grey: np.ndarray, demo_mask: np.ndarray, live_grey: np.ndarray,
-                      max_angle_deg: float = 30.0, scales=(1.0,)) -> np.ndarray | None:
+                      max_angle_deg: float = 30.0, scales=(1.0,),
+                      around: np.ndarray | None = None) -> np.ndarray | None:
     """Rotation, scale + shift of the demo's masked object into the live image, or None when nothing matches well.
 
     Coarse search at half resolution (less for big objects) over ±`max_angle_deg` in 4° steps and the given
     scales, then full resolution at ±2° around the best angle, at the best scale. Scales matter when the camera
     is at another height than in the demo (a new part starting from the home view): fine texture decorrelates
-    by 10% scale.
+    by 10% scale. `around`: a similarity whose rotation the search is centred on (where a servo's last fit puts
+    the object) instead of the demo's own.
     """
     if demo_mask.sum() < 64:
         return None
@@ -195,8 +240,10 @@ def object_similarity(demo_grey: np.ndarray, demo_mask: np.ndarray, live_grey: n
     f = min(0.5, 64.0 / side) if side > 128 else 0.5
     small = lambda img: cv2.resize(img, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)  # noqa: E731
     t_small, m_small, (sx0, sy0) = _template(small(demo_grey), small(demo_mask.astype(np.uint8)) > 0)
+    # getRotationMatrix2D turns by -angle in these (y-down) pixel coordinates.
+    centre = 0.0 if around is None else -np.rad2deg(np.arctan2(around[1, 0], around[0, 0]))
     ncc, angle, S_small, scale = _best_match(small(live_grey), t_small, m_small,
-                                             np.arange(-max_angle_deg, max_angle_deg + 1e-6, 4), scales=scales)
+                                             centre + np.arange(-max_angle_deg, max_angle_deg + 1e-6, 4), scales=scales)
     if not ncc > _MIN_NCC:
         return None
     templ, tmask, (x0, y0) = _template(demo_grey, demo_mask)
