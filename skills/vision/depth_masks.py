@@ -30,6 +30,7 @@ mask.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence
 
 import cv2
@@ -136,7 +137,22 @@ def _ransac_plane(points: np.ndarray, rng: np.random.Generator, tolerance: float
 def above_table(depth: np.ndarray, K: np.ndarray, plane: TablePlane, threshold: float) -> np.ndarray:
     """bool (H, W): valid pixels more than `threshold` metres above the plane (no morphology)."""
     valid = np.isfinite(depth) & (depth > 0)
-    return valid & (plane.height(backproject_image(np.where(valid, depth, 0.0), K)) > threshold)
+    # A pixel's point is z times its ray at depth 1, so its height is z · (normal · ray) + offset: one product per
+    # pixel instead of lifting every pixel to 3D (a tenth of the time at 256x256).
+    towards = _rays(depth.shape, K) @ plane.normal
+    return valid & (np.where(valid, depth, 0.0) * towards + plane.offset > threshold)
+
+
+@lru_cache(maxsize=8)
+def _rays_cached(shape: tuple[int, int], K: tuple[float, ...]) -> np.ndarray:
+    rays = backproject_image(np.ones(shape), np.array(K).reshape(3, 3))
+    rays.setflags(write=False)
+    return rays
+
+
+def _rays(shape: tuple[int, int], K: np.ndarray) -> np.ndarray:
+    """(H, W, 3) every pixel's ray, the point at depth 1 (kept per image size and intrinsics)."""
+    return _rays_cached(tuple(shape), tuple(np.asarray(K, dtype=np.float64).ravel()))
 
 
 def too_close(depth: np.ndarray, K: np.ndarray, plane: TablePlane, min_range: float,
@@ -147,9 +163,7 @@ def too_close(depth: np.ndarray, K: np.ndarray, plane: TablePlane, min_range: fl
     Along a pixel's ray a point at height h above the plane lies at depth z_table·(1 - h/d), d the camera's height
     above the plane, so it is out of range once h > d·(1 - min_range / z_table).
     """
-    h, w = depth.shape
-    rays = backproject_image(np.ones((h, w)), K)                 # the points at depth 1 along each pixel's ray
-    towards_table = rays @ plane.normal
+    towards_table = _rays(depth.shape, K) @ plane.normal         # rays: the points at depth 1 along each pixel's ray
     with np.errstate(divide="ignore", invalid="ignore"):
         z_table = np.where(towards_table < 0, -plane.offset / towards_table, np.inf)
         hidden_above = plane.offset * (1.0 - min_range / z_table)
