@@ -116,10 +116,11 @@ class AlignmentConfig:
     # (skills/vision/correspondence.py: planar_correspondences). The yaw was set at the last keyframe with depth.
     hold_yaw_without_depth: bool = True
     # "exhaustive": each frame afresh, from no motion, then each prior until a fit is trusted. "tracking": a frame
-    # starts where the last fit (`align`'s `previous`) and the arm's motion since put the object; a fit asking for
+    # starts where the last fit (`align`'s `previous`) and the arm's motion since put the object (its flow on the
+    # mask's window, like the plain attempt's; the priors' stay whole: a crop narrows DIS's reach); a fit asking for
     # over `accept_beyond` of TCP motion (the servo's step clip) is taken, as the arm moves only the clipped step
-    # before it looks again; prior attempts' flow runs on the mask's window; the second look for a rotation comes
-    # only when the flow turned the object over `refine_above_deg` beyond its prior.
+    # before it looks again; the second look for a rotation comes only when the flow turned the object over
+    # `refine_above_deg` beyond its prior.
     search: str = "exhaustive"
     accept_beyond: float = 0.03
 
@@ -303,7 +304,7 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
     t0 = time.perf_counter()
     if prior_name == "outline":                      # the prior's motion itself, no flow
         uv = compose_flow(prior, np.zeros(view.mask.shape + (2,), np.float32))
-    elif config.flow_crop_margin > 0 and (prior is None or config.search == "tracking"):
+    elif config.flow_crop_margin > 0 and (prior is None or prior_name == "warm"):
         uv = _cropped_flow(view.rgb, obs.rgb, view.mask, flow, config.flow_crop_margin, prior)
     else:
         uv = flow.flow(view.rgb, obs.rgb, prior=prior)
