@@ -149,8 +149,8 @@ def cmd_bench_servo(args) -> int:
         bar.unit = "run"
         res = bench_servo(args.robot, trials=args.trials, seed=args.seed, presets=presets, progress=bar,
                           episodes=args.episodes, episode_seed=args.episode_seed, search=args.search)
-    lines = [f"servo step at {res['image']} on one thread, {res['machine']['cpu']} ({res['robot']}), from far "
-             f"starts (±4 cm, ±15°):"]
+    lines = [f"servo step at {res['image']} on one thread, {res['machine']['cpu']} ({res['robot']}, {res['search']} "
+             f"search), from far starts (±4 cm, ±15°):"]
     for name, r in res["presets"].items():
         if "compute" not in r:          # no trial's first alignment succeeded: nothing was timed
             lines.append(f"  {name}: no servo step aligned in {args.trials} trial(s)")

@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 from robots.errors import CompservoError
 from robots.protocol import Observation
 from robots.camera import CameraFrame
-from skills.vision.candidate_prior import candidate_prior
+from skills.vision.candidate_prior import CandidatePrior, candidate_prior
 from skills.servoing.demo_view import DemoView
 from skills.servoing.object_gate import aligned_coverage
 from skills.vision.candidates import objects_in_view
@@ -229,7 +229,9 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
         # lay in the demo (consistently, so the fit is trusted, and the grasp misses).
         # Depth's candidates first: cheap (a few ms) and blind to texture, where the appearance priors see nothing
         # on a plain shape on a plain table.
-        priors = [("candidate", lambda: _candidate_prior(view, obs, live_objects))] if config.candidate_prior else []
+        # Tracking starts the flow from the candidate's coarse similarity; the outline attempt refines it if needed.
+        found = cache(lambda: _candidate_prior(view, obs, live_objects, refine=not tracking))
+        priors = [("candidate", lambda: found() and found().S)] if config.candidate_prior else []
         priors.append(("object", lambda: object_similarity(g0, view.mask, g1, around=warm)))
         # Tracking from a last fit, the object cannot have turned far, nor the camera moved far, since.
         if config.any_yaw_prior and warm is None:
@@ -237,21 +239,19 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
                                                                       scales=ANY_YAW_SCALES)))
         if warm is None:
             priors.append(("scene", lambda: (scene_motion or SceneMotion()).estimate(g0, g1)))
-        outline = None
         for name, estimate in priors:
             t = time.perf_counter()
             S = estimate()
             prior_time += time.perf_counter() - t
             if S is not None:
                 attempts.append(attempt(S, name))
-                outline = S if name == "candidate" else outline
                 if trusted():
                     break
         # A plain object gives DIS nothing to follow inside its outline: when no flow gave a fit, the outlines'
         # own fit stands in for the flow. Last, as its matches agree by construction (inlier ratio ~1), whether
         # the outline was laid on right or not (a trapeze turned half round overlaps it almost as well).
-        if outline is not None and not any(a.success for a in attempts):
-            attempts.append(attempt(outline, "outline"))
+        if config.candidate_prior and found() is not None and not any(a.success for a in attempts):
+            attempts.append(attempt(found().refined() if tracking else found().S, "outline"))
     if not attempts:
         return _failed("no coarse motion prior could be found for the flow", obs, 0)
     good = [a for a in attempts if a.success]
@@ -279,10 +279,9 @@ def _pairs_similarity(pairs: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None
     return cv2.estimateAffinePartial2D(pairs[0].astype(np.float32), pairs[1].astype(np.float32), method=cv2.LMEDS)[0]
 
 
-def _candidate_prior(view: DemoView, obs: Observation, live_objects) -> np.ndarray | None:
-    found = candidate_prior(CameraFrame(view.rgb, view.depth, view.K), view.mask, view.table_objects,
-                            CameraFrame(obs.rgb, obs.depth, obs.intrinsics), live_objects())
-    return None if found is None else found.S
+def _candidate_prior(view: DemoView, obs: Observation, live_objects, refine: bool) -> CandidatePrior | None:
+    return candidate_prior(CameraFrame(view.rgb, view.depth, view.K), view.mask, view.table_objects,
+                           CameraFrame(obs.rgb, obs.depth, obs.intrinsics), live_objects(), refine=refine)
 
 
 def _cropped_flow(demo_rgb: np.ndarray, live_rgb: np.ndarray, mask: np.ndarray, flow: FlowBackend,

@@ -38,14 +38,22 @@ class CandidatePrior:
     S: np.ndarray                    # 2x3, live ≈ S · demo
     candidate: ScoredCandidate       # the live candidate taken for the demo's object
     overlap: float                   # the silhouettes' overlap at S, in [0, 1] (mean of both directions)
+    demo_mask: np.ndarray            # bool (H, W): the demo's object as its candidate is seen (`demo_object_mask`)
+
+    def refined(self) -> np.ndarray:
+        """S refined by the outlines' chamfer fit (`refine_outline`)."""
+        return refine_outline(self.S, self.demo_mask, self.candidate.candidate.mask)
 
 
 def candidate_prior(demo_frame: CameraFrame, demo_mask: np.ndarray, demo_objects: TableObjects | None,
                     live_frame: CameraFrame, live_objects: TableObjects | None,
-                    config: CandidateConfig = CandidateConfig(), seed: int = 0) -> CandidatePrior | None:
+                    config: CandidateConfig = CandidateConfig(), seed: int = 0,
+                    refine: bool = True) -> CandidatePrior | None:
     """The similarity that lays the demo's object onto its best live candidate; None without depth in either view,
     with nothing on the live table, or when no candidate looks enough like the demo's object (`config.min_score`).
-    `demo_objects` and `live_objects` are `objects_in_view` of the two frames (found once by the caller)."""
+    `demo_objects` and `live_objects` are `objects_in_view` of the two frames (found once by the caller). `refine`
+    False leaves S at the silhouettes' overlap search (to within a degree and a pixel or two: enough to start DIS),
+    and `CandidatePrior.refined` refines it when needed."""
     if demo_objects is None or live_objects is None:
         return None
     demo_px = demo_object_mask(demo_mask, demo_objects)
@@ -57,7 +65,8 @@ def candidate_prior(demo_frame: CameraFrame, demo_mask: np.ndarray, demo_objects
     if best.score < config.min_score:
         return None
     S, overlap = outline_similarity(demo_px, best.candidate.mask, seed)
-    return CandidatePrior(refine_outline(S, demo_px, best.candidate.mask), best, overlap)
+    found = CandidatePrior(S, best, overlap, demo_px)
+    return CandidatePrior(found.refined(), best, overlap, demo_px) if refine else found
 
 
 def refine_outline(S: np.ndarray, demo_mask: np.ndarray, live_mask: np.ndarray) -> np.ndarray:

@@ -40,6 +40,22 @@ def test_the_prior_lays_the_demo_object_onto_its_live_candidate(yaw_turn):
     assert abs(np.hypot(S[0, 0], S[1, 0]) - 1.0) < 0.05 and found.overlap > 0.85
 
 
+def test_an_unrefined_prior_is_the_overlap_search_and_refines_to_the_refined_one():
+    T = level_table()
+    demo, (demo_mask,) = render([TRAPEZE], T_cam_table=T, seed=1)
+    moved = {**TRAPEZE, "xy": (0.03, -0.025), "yaw": TRAPEZE["yaw"] + 0.4}
+    live, _ = render([moved] + DISTRACTORS, T_cam_table=T, seed=2, exposure=0.8)
+    args = (demo, demo_mask, objects_in_view(demo), live, objects_in_view(live))
+    refined, coarse = candidate_prior(*args), candidate_prior(*args, refine=False)
+    np.testing.assert_array_equal(coarse.refined(), refined.S)
+    assert not np.array_equal(coarse.S, refined.S)
+    # The overlap search alone is within a degree and a couple of pixels of the chamfer fit: within DIS's reach.
+    c = _centre_px(TRAPEZE["xy"], T, demo.K)
+    assert np.linalg.norm((coarse.S - refined.S) @ np.r_[c, 1.0]) < 3.0
+    turn = np.arctan2(coarse.S[1, 0], coarse.S[0, 0]) - np.arctan2(refined.S[1, 0], refined.S[0, 0])
+    assert abs(np.rad2deg(turn)) < 1.5
+
+
 def test_no_prior_without_the_object_or_without_depth():
     T = level_table()
     demo, (demo_mask,) = render([TRAPEZE], T_cam_table=T, seed=1)
