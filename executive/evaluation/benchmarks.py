@@ -27,8 +27,8 @@ from robots.atomic import write_atomic
 from robots.sim.profiles import DEFAULT_PROFILE
 from robots.sim.tasks import make_env
 from robots.smoothing import plan_joint_move
-from skills.servoing.alignment import AlignmentConfig, align, clip_motion
-from skills.servoing.tracking import TrackingConfig
+from skills.servoing.alignment import AlignmentConfig, align
+from skills.servoing.tracking import TrackingConfig, clip_motion
 from skills.vision.flow import DEFAULT_DIS_PRESET, DISFlow
 
 DIS_PRESETS = ("ultrafast", "fast", "medium")

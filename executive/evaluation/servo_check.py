@@ -31,9 +31,9 @@ from robots.sim.experts import ScriptedExpert, tcp_yaw
 from robots.sim.profiles import DEFAULT_PROFILE, RealismProfile
 from robots.sim.shapes import get_shape
 from robots.sim.tasks import make_env
-from skills.servoing.alignment import AlignmentConfig, align, clip_motion
+from skills.servoing.alignment import AlignmentConfig, align
 from skills.servoing.demo_view import DemoView
-from skills.servoing.tracking import TrackingConfig
+from skills.servoing.tracking import TrackingConfig, clip_motion
 from skills.vision.flow import make_flow
 
 

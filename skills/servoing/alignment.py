@@ -45,6 +45,10 @@ from skills.vision.rigid import RigidFit, ransac_rigid, ransac_yaw
 ALIGNMENT_MODES = ("yaw", "6dof")
 PREALIGN_MODES = ("never", "on_failure", "always")
 SEARCH_MODES = ("exhaustive", "tracking")
+EXHAUSTIVE_POINTS, TRACKING_POINTS = 4000, 2000
+# Search "tracking" fits a 2-D similarity (the refine look's start, the object gate's mask move) by LMedS on at
+# most this many of a fit's inlier pixel pairs, spread over them; "exhaustive" on all of them.
+TRACKING_SIMILARITY_PAIRS = 1000
 
 
 # The any-yaw object search also tries the object 12% smaller and larger: a new part's first keyframe is often
@@ -89,7 +93,10 @@ class AlignmentConfig:
     # about 0.5 to 0.85-0.99. Small masks are eroded less, so that `min_mask_pixels` remain.
     mask_erosion_px: int = 5
     min_mask_pixels: int = 300
-    max_points: int = 4000
+    # Correspondences per fit. None: 4000 in search "exhaustive" (as it was measured), 2000 in "tracking", whose
+    # fits start from a prediction: half the points halve the fit's time, and a fit's statistical error on
+    # thousands of inliers is far below the systematic ones (flow, depth, mount).
+    max_points: int | None = None
     seed: int = 0
     lever_arm: float = 0.05              # metres per radian in the loss
     # The object gate: plain shapes on a plain table give the flow only outlines, and a fit can converge on a patch
@@ -123,6 +130,11 @@ class AlignmentConfig:
     # `refine_above_deg` beyond its prior.
     search: str = "exhaustive"
     accept_beyond: float = 0.03
+
+    @property
+    def points(self) -> int:
+        """The correspondences per fit, `max_points` resolved for the search."""
+        return self.max_points or (TRACKING_POINTS if self.search == "tracking" else EXHAUSTIVE_POINTS)
 
     def __post_init__(self):
         if self.mode not in ALIGNMENT_MODES:
@@ -257,7 +269,7 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
     good = [a for a in attempts if a.success]
     out = max(good, key=lambda a: a.fit.inlier_ratio) if good else attempts[-1]
     if out.success and np.rad2deg(out.rotation) > config.refine_above_deg and out.pixel_pairs is not None:
-        S = _pairs_similarity(out.pixel_pairs)
+        S = _pairs_similarity(out.pixel_pairs, config)
         if S is not None and tracking and turn_beyond_deg(S, priors_of.get(out.prior)) <= config.refine_above_deg:
             S = None                                 # the prior carried the rotation: DIS had little to turn
         if S is not None:
@@ -272,11 +284,13 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
     return out
 
 
-def _pairs_similarity(pairs: tuple[np.ndarray, np.ndarray]) -> np.ndarray | None:
+def _pairs_similarity(pairs: tuple[np.ndarray, np.ndarray], config: AlignmentConfig) -> np.ndarray | None:
     """The 2-D similarity through a fit's inlier pixel pairs, LMedS: least squares on all of them was pulled off by
     the parts of a view at another depth (on a realistic servo-check start the refined fit kept 0.69 of its inliers
-    instead of 1.0)."""
-    return cv2.estimateAffinePartial2D(pairs[0].astype(np.float32), pairs[1].astype(np.float32), method=cv2.LMEDS)[0]
+    instead of 1.0). Search "tracking" takes TRACKING_SIMILARITY_PAIRS of them."""
+    step = max(1, len(pairs[0]) // TRACKING_SIMILARITY_PAIRS) if config.search == "tracking" else 1
+    return cv2.estimateAffinePartial2D(pairs[0][::step].astype(np.float32), pairs[1][::step].astype(np.float32),
+                                       method=cv2.LMEDS)[0]
 
 
 def _candidate_prior(view: DemoView, obs: Observation, live_objects, refine: bool) -> CandidatePrior | None:
@@ -309,11 +323,12 @@ def _align_once(view: DemoView, mask: np.ndarray, obs: Observation, flow: FlowBa
         uv = flow.flow(view.rgb, obs.rgb, prior=prior)
     t1 = time.perf_counter()
     corr = correspondences(view.depth, mask, view.K, uv, obs.depth, obs.intrinsics,
-                           max_points=config.max_points, rng=config.seed)
+                           max_points=config.points, rng=config.seed)
     timings = {"flow": t1 - t0}
     if len(corr) < config.min_points:
         planar = planar_correspondences(view.depth, mask, view.K, uv, obs.intrinsics, view.depth_prior,
-                                        config.min_points, config.max_points, config.seed)
+                                        config.min_points, config.points, config.seed,
+                                        fit_pixels=config.points if config.search == "tracking" else None)
         if planar is not None:
             corr, prior_name = planar, f"{prior_name}+planar"
     if len(corr) < config.min_points:
@@ -366,7 +381,7 @@ def _object_gate(a: Alignment, view: DemoView, obs: Observation, config: Alignme
     if not (config.object_gate and a.success and a.pixel_pairs is not None and len(a.pixel_pairs[0]) >= 3):
         return a
     t0 = time.perf_counter()
-    a.object_coverage = aligned_coverage(view, obs, lambda: _pairs_similarity(a.pixel_pairs), live_objects,
+    a.object_coverage = aligned_coverage(view, obs, lambda: _pairs_similarity(a.pixel_pairs, config), live_objects,
                                          config.object_gate_min_depth, config.min_object_coverage,
                                          config.object_gate_min_height, config.max_table_shift)
     a.timings["gate"] = time.perf_counter() - t0
@@ -377,18 +392,3 @@ def _object_gate(a: Alignment, view: DemoView, obs: Observation, config: Alignme
                   a.fit, a.timings)
     out.prior, out.object_coverage, out.photometric = a.prior, a.object_coverage, a.photometric
     return out
-
-
-def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,
-                max_rotation: float) -> np.ndarray:
-    """Shorten a TCP motion so that no single step exceeds the limits (a bad fit cannot throw the arm)."""
-    T_delta = np.linalg.inv(T_world_tcp) @ T_world_goal
-    dp = T_delta[:3, 3]
-    rv = Rotation.from_matrix(T_delta[:3, :3]).as_rotvec()
-    s = min(1.0, max_translation / max(np.linalg.norm(dp), 1e-12), max_rotation / max(np.linalg.norm(rv), 1e-12))
-    if s >= 1.0:
-        return T_world_goal.copy()
-    T = np.eye(4)
-    T[:3, :3] = Rotation.from_rotvec(rv * s).as_matrix()
-    T[:3, 3] = dp * s
-    return T_world_tcp @ T

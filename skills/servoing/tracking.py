@@ -25,11 +25,12 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from robots.errors import CompservoError
 from robots.protocol import CONTROL_PERIOD_S, Observation, Robot, gripper_holding
 from skills.memory import Demonstration, Part
-from skills.servoing.alignment import Alignment, AlignmentConfig, align, clip_motion, prepare
+from skills.servoing.alignment import Alignment, AlignmentConfig, align, prepare
 from skills.servoing.demo_view import DemoView
 from skills.vision.flow import FlowBackend
 
@@ -84,6 +85,21 @@ class PartResult:
     keyframe: str = ""            # where the part ended (the failing keyframe on FAILURE)
     unreachable_feed_forward: list[str] = field(default_factory=list)   # servo keyframes aligned to without it
     servo_wall_seconds: list[float] = field(default_factory=list)       # each servo iteration's compute
+
+
+def clip_motion(T_world_tcp: np.ndarray, T_world_goal: np.ndarray, max_translation: float,
+                max_rotation: float) -> np.ndarray:
+    """Shorten a TCP motion so that no single step exceeds the limits (a bad fit cannot throw the arm)."""
+    T_delta = np.linalg.inv(T_world_tcp) @ T_world_goal
+    dp = T_delta[:3, 3]
+    rv = Rotation.from_matrix(T_delta[:3, :3]).as_rotvec()
+    s = min(1.0, max_translation / max(np.linalg.norm(dp), 1e-12), max_rotation / max(np.linalg.norm(rv), 1e-12))
+    if s >= 1.0:
+        return T_world_goal.copy()
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rv * s).as_matrix()
+    T[:3, 3] = dp * s
+    return T_world_tcp @ T
 
 
 def demo_view(demo: Demonstration, k: int) -> DemoView:

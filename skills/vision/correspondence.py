@@ -146,7 +146,7 @@ def correspondences(demo_depth: np.ndarray, demo_mask: np.ndarray, K_demo: np.nd
 
 def planar_correspondences(demo_depth: np.ndarray, mask: np.ndarray, K_demo: np.ndarray, uv: np.ndarray,
                            K_live: np.ndarray, depth_prior: float | None, min_points: int, max_points: int,
-                           seed: int = 0) -> Correspondences | None:
+                           seed: int = 0, fit_pixels: int | None = None) -> Correspondences | None:
     """Correspondences without measured depth: the masked surface taken as a plane facing the camera.
 
     Below an active-stereo camera's minimum range (a close-up before a grasp or at an insertion) neither view has
@@ -165,6 +165,7 @@ def planar_correspondences(demo_depth: np.ndarray, mask: np.ndarray, K_demo: np.
       converged in 2 steps. Under plain on the UR3 (dev seed 8802) the yaw read 0.6° on a view 0° off and 0.8° on
       one 2° off; fitted, it swung ±1-2.6° from step to step, dragging the camera ±2-6 mm along with it over the
       tool's lever, and pre_grasp never settled; holding the yaw it converged in 3 steps.
+    `fit_pixels`: fit the similarity to at most this many of the mask's pixels, spread over it (None: all of them).
     None when the flow cannot support it.
     """
     z = demo_depth[mask]
@@ -181,6 +182,10 @@ def planar_correspondences(demo_depth: np.ndarray, mask: np.ndarray, K_demo: np.
     ok &= (lu >= 0) & (lu <= w - 1) & (lv >= 0) & (lv <= h - 1)
     if np.count_nonzero(ok) < min_points:
         return None
+    if fit_pixels is not None and np.count_nonzero(ok) > fit_pixels:
+        spread = np.flatnonzero(ok)[np.linspace(0, np.count_nonzero(ok) - 1, fit_pixels).astype(int)]
+        ok = np.zeros_like(ok)
+        ok[spread] = True
     demo_px = np.stack([u[ok], v[ok]], axis=1).astype(np.float64)
     live_px = np.stack([lu[ok], lv[ok]], axis=1).astype(np.float64)
     S, inliers = cv2.estimateAffinePartial2D(demo_px.astype(np.float32), live_px.astype(np.float32),

@@ -10,7 +10,8 @@ from robots.protocol import Observation
 from robots.sim.scene_config import yaw_of
 from robots.sim.shapes import trapeze_outline
 from robots.sim.tasks import make_env
-from skills.servoing.alignment import AlignmentConfig, align, clip_motion, tcp_motion_loss
+from skills.servoing.alignment import AlignmentConfig, align, tcp_motion_loss
+from skills.servoing.tracking import clip_motion
 from skills.servoing.demo_view import DemoView, servo_mask
 from skills.vision.flow import make_flow
 

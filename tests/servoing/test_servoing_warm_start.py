@@ -10,8 +10,8 @@ from robots.errors import CompservoError
 from robots.sim.scene_config import yaw_of
 from robots.sim.tasks import make_env
 from skills.memory import Part
-from skills.servoing.alignment import AlignmentConfig, align, clip_motion
-from skills.servoing.tracking import PartServo, Status
+from skills.servoing.alignment import AlignmentConfig, align
+from skills.servoing.tracking import PartServo, Status, clip_motion
 from skills.servoing.warm_start import follows, predicted_transform, turn_beyond_deg
 from skills.vision.flow import make_flow
 from skills.vision.global_motion import fit_similarity, object_similarity, predicted_similarity
