@@ -1,6 +1,7 @@
 """Episodes of the shipped trees on the default banks: success over fresh seeds, per tree and robot.
 
     python bench/tree_episodes.py [--seeds 10] [--first-seed 8000] [--robots iiwa,ur3] [--realism realistic,...]
+                                  [--search exhaustive|tracking]
 
 Runs `compservo run TREE --robot R --seed S --realism P` (in-process) for every shipped task tree, robot, realism
 profile and seed, on the default banks under $COMPSERVO_HOME (10 demos, expert seeds 0-9, recorded on first use
@@ -24,6 +25,7 @@ from executive.evaluation.provenance import machine, provenance  # noqa: E402
 from executive.evaluation.stages import STAGES  # noqa: E402
 from executive.evaluation.stats import wilson_ci  # noqa: E402
 from robots.atomic import write_text_atomic  # noqa: E402
+from skills.servoing.alignment import SEARCH_MODES, AlignmentConfig  # noqa: E402
 
 TREES = ("shape_sort", "pick_and_place", "flowcontrol", "selection_1p")
 # Trees for several objects, and the shapes put on the table for them (their default banks hold every shape).
@@ -38,15 +40,20 @@ def main() -> None:
     ap.add_argument("--trees", default=",".join(TREES))
     ap.add_argument("--realism", default="realistic", help="comma list of realism profiles (default: realistic)")
     ap.add_argument("--out", default="docs/results/tree_episodes.json")
+    ap.add_argument("--search", default=AlignmentConfig.search, choices=SEARCH_MODES,
+                    help=f"the alignment's prior search (default: {AlignmentConfig.search})")
     args = ap.parse_args()
-    out = {"machine": machine(), **provenance(), "first_seed": args.first_seed, "seeds": args.seeds, "configs": []}
+    out = {"machine": machine(), **provenance(), "first_seed": args.first_seed, "seeds": args.seeds,
+           "search": args.search, "configs": []}
+    alignment = {} if args.search == AlignmentConfig.search else {"search": args.search}
     with single_thread():
         for tree, robot, realism in ((t, r, p) for p in args.realism.split(",") for t in args.trees.split(",")
                                      for r in args.robots.split(",")):
             rows = []
             for s in range(args.first_seed, args.first_seed + args.seeds):
                 scene = {"objects": OBJECTS[tree], "target_object": "all"} if tree in OBJECTS else {}
-                r = run_episode(EpisodeConfig(tree, robot=robot, seed=s, realism=realism, scene=scene))
+                r = run_episode(EpisodeConfig(tree, robot=robot, seed=s, realism=realism, scene=scene,
+                                              alignment=alignment))
                 rows.append({k: r[k] for k in ("seed", "success", "objects", "stages", "ticks", "sim_seconds",
                                                "wall_seconds", "failure_reason")}
                             | {"replans": len(r["plans"]) - 1,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +30,7 @@ from robots.paths import home_dir
 from robots.sim.profiles import DEFAULT_PROFILE, profile_tag
 from robots.sim.tasks import make_env
 from skills.memory.bank import ENCODER_FILE
+from skills.servoing.alignment import AlignmentConfig
 
 
 BASELINE_TREES = {"flowcontrol": "random", "selection_1p": None}   # tree -> the similarity it ignores, if any
@@ -207,24 +208,33 @@ def preset_faults(episodes: int = EPISODES, realism: str = DEFAULT_PROFILE) -> l
 PRESETS = {"e1": preset_e1, "e2": preset_e2, "e3": preset_e3, "faults": preset_faults}
 
 
-def result_path(name: str, realism: str) -> Path:
-    """docs/results/NAME_WORLD.json: one file per preset and world."""
-    return RESULTS_DIR / f"{name}_{profile_tag(realism)}.json"
+def result_path(name: str, realism: str, search: str | None = None) -> Path:
+    """docs/results/NAME_WORLD.json: one file per preset and world; with every arm's alignment `search` set
+    (AlignmentConfig.search), docs/results/search_SEARCH/NAME_WORLD.json."""
+    folder = RESULTS_DIR / f"search_{search}" if search else RESULTS_DIR
+    return folder / f"{name}_{profile_tag(realism)}.json"
 
 
 def run_preset(name: str, out: str | Path | None = None, episodes: int = EPISODES, executor: str = "local",
                workers: int = 2, address: str | None = None, realism: str = DEFAULT_PROFILE, videos: int = 0,
-               btlogs: int = 0) -> dict:
-    """Run a preset under one world (resuming from OUT), write docs/results/NAME_WORLD.json; returns the JSON."""
+               btlogs: int = 0, search: str | None = None) -> dict:
+    """Run a preset under one world (resuming from OUT), write docs/results/NAME_WORLD.json; returns the JSON.
+    `search`: every arm's alignment search (on top of the arm's own servo settings), written beside the others
+    (`result_path`). e4 selects demos and servos nothing: it takes none."""
     if name == "e4":
+        if search:
+            raise CompservoError("e4 measures demo selection and runs no servo: it takes no alignment search")
         return run_e4(realism=realism)
     if name not in PRESETS:
         raise CompservoError(f"unknown preset '{name}'; choose one of: {', '.join([*PRESETS, 'e4'])}")
     t0 = time.perf_counter()
     specs = PRESETS[name](episodes, realism)
+    if search:
+        specs = [replace(s, alignment=s.alignment + (("search", search),)) for s in specs]
     for spec in specs:
         check(spec.seed, "evaluation")
-    out = Path(out) if out else home_dir() / "eval" / f"{name}_{profile_tag(realism)}"
+    tag = profile_tag(realism) + (f"_{search}" if search else "")       # a search's episodes resume apart
+    out = Path(out) if out else home_dir() / "eval" / f"{name}_{tag}"
     rows = run_sweep(specs, out, executor=executor, workers=workers, address=address, videos=videos,
                      btlogs=btlogs)
     points = summarise(rows)
@@ -232,8 +242,8 @@ def run_preset(name: str, out: str | Path | None = None, episodes: int = EPISODE
     result = {"preset": name, **provenance(), "realism": str(realism), "episodes_per_point": episodes,
               "episode_seeds": [EVAL_EPISODE_SEED, EVAL_EPISODE_SEED + episodes - 1], "machine": machine(),
               "workers": workers, "wall_seconds": round(time.perf_counter() - t0, 1),     # this run (resumed: less)
-              "configuration": _configuration(specs), "points": points}
-    path = result_path(name, realism)
+              "search": search or AlignmentConfig.search, "configuration": _configuration(specs), "points": points}
+    path = result_path(name, realism, search)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(path, json.dumps(result, indent=1))
     return result
