@@ -29,13 +29,13 @@ from scipy.spatial.transform import Rotation
 from robots.errors import CompservoError
 from robots.protocol import Observation
 from robots.camera import CameraFrame
-from skills.vision.candidate_prior import CandidatePrior, candidate_prior
 from skills.servoing.demo_view import DemoView
 from skills.servoing.object_gate import aligned_coverage
+from skills.servoing.warm_start import follows, predicted_transform, turn_beyond_deg
+from skills.vision.candidate_prior import CandidatePrior, candidate_prior
 from skills.vision.candidates import objects_in_view
 from skills.vision.correspondence import correspondences, planar_correspondences
 from skills.vision.flow import FlowBackend
-from skills.servoing.warm_start import follows, predicted_transform, turn_beyond_deg
 from skills.vision.global_motion import (SceneMotion, compose_flow, object_similarity, predicted_similarity,
                                          warp_back)
 from skills.vision.masks import mask_window
