@@ -285,9 +285,9 @@ def align(view: DemoView, obs: Observation, flow: FlowBackend, config: Alignment
 
 
 def _pairs_similarity(pairs: tuple[np.ndarray, np.ndarray], config: AlignmentConfig) -> np.ndarray | None:
-    """The 2-D similarity through a fit's inlier pixel pairs, LMedS: least squares on all of them was pulled off by
-    the parts of a view at another depth (on a realistic servo-check start the refined fit kept 0.69 of its inliers
-    instead of 1.0). Search "tracking" takes TRACKING_SIMILARITY_PAIRS of them."""
+    """The 2-D similarity through a fit's inlier pixel pairs, LMedS: with least squares instead, a refine look on a
+    realistic servo-check start (dev seed 8900, trial 17) kept 0.69 of its inliers and the servo went on to track a
+    wrong fit (perspective: the pairs are not one similarity). Search "tracking" takes TRACKING_SIMILARITY_PAIRS."""
     step = max(1, len(pairs[0]) // TRACKING_SIMILARITY_PAIRS) if config.search == "tracking" else 1
     return cv2.estimateAffinePartial2D(pairs[0][::step].astype(np.float32), pairs[1][::step].astype(np.float32),
                                        method=cv2.LMEDS)[0]

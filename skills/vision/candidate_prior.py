@@ -17,7 +17,7 @@ range) there is no candidate and no prior.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -66,7 +66,7 @@ def candidate_prior(demo_frame: CameraFrame, demo_mask: np.ndarray, demo_objects
         return None
     S, overlap = outline_similarity(demo_px, best.candidate.mask, seed)
     found = CandidatePrior(S, best, overlap, demo_px)
-    return CandidatePrior(found.refined(), best, overlap, demo_px) if refine else found
+    return replace(found, S=found.refined()) if refine else found
 
 
 def refine_outline(S: np.ndarray, demo_mask: np.ndarray, live_mask: np.ndarray) -> np.ndarray:
